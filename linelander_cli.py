@@ -32,7 +32,7 @@ def _non_negative_float(text: str) -> float:
 
 
 def _hover(args: argparse.Namespace) -> int:
-    from sim_bridge.hover import run_hover  # noqa: PLC0415
+    from sim_bridge.hover import run_hover
 
     summary = run_hover(wind_kmh=args.wind_kmh, sigma_kmh=args.sigma_kmh,
                         from_deg=args.from_deg, duration_s=args.seconds, seed=args.seed)

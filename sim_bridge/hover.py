@@ -65,11 +65,13 @@ def run_hover(*, wind_kmh: float = 20.0, sigma_kmh: float = 3.6, from_deg: float
     wind = WindParams(mean_speed_m_s=wind_kmh / 3.6, from_deg=from_deg,
                       sigma_m_s=sigma_kmh / 3.6, altitude_m=altitude_m)
     sim = Simulator(n=1, seed=seed, wind=wind)
-    start = np.array([[0.0, 0.0, -altitude_m]])
+    # 8 m to the side of the default world's conductor (NED origin, 20 m up), upwind of it
+    # for the default wind, so the hold never touches the line.
+    start = np.array([[0.0, 8.0, -altitude_m]])
     sim.reset(start, 0.0)
     sim.set_inputs(mode=LLFCMode.HOLD)
     steps_per_chunk = 40
-    n_chunks = max(1, int(round(duration_s / (steps_per_chunk * sim.params.dt_s))))
+    n_chunks = max(1, round(duration_s / (steps_per_chunk * sim.params.dt_s)))
     err_h, err_z, lean, wind_h = [], [], [], []
     t0 = time.perf_counter()
     for _ in range(n_chunks):

@@ -45,8 +45,8 @@ def in_range(name: str, value: float, lo: float, hi: float) -> float:
     return v
 
 
-def finite_array(name: str, value: Iterable[float] | np.ndarray, shape: tuple[int, ...] | None = None
-                 ) -> np.ndarray:
+def finite_array(name: str, value: Iterable[float] | np.ndarray,
+                 shape: tuple[int, ...] | None = None) -> np.ndarray:
     """A float64 array with every element finite and, if given, the exact shape."""
     try:
         arr = np.array(value, dtype=np.float64)
@@ -60,8 +60,8 @@ def finite_array(name: str, value: Iterable[float] | np.ndarray, shape: tuple[in
     return arr
 
 
-def positive_array(name: str, value: Iterable[float] | np.ndarray, shape: tuple[int, ...] | None = None
-                   ) -> np.ndarray:
+def positive_array(name: str, value: Iterable[float] | np.ndarray,
+                   shape: tuple[int, ...] | None = None) -> np.ndarray:
     """As finite_array, every element > 0."""
     arr = finite_array(name, value, shape)
     if np.any(arr <= 0.0):

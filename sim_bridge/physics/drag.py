@@ -13,9 +13,9 @@ from typing import NamedTuple
 import numpy as np
 
 from sim_bridge.physics import _validate
-from sim_bridge.physics.errors import ParameterError
 from sim_bridge.physics._jit import jit
 from sim_bridge.physics.constants import AIR_DENSITY_KG_M3
+from sim_bridge.physics.errors import ParameterError
 
 
 class _DragFields(NamedTuple):

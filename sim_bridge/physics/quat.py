@@ -20,7 +20,7 @@ from sim_bridge.physics._jit import jit
 
 
 @jit
-def quat_mul_t(aw, ax, ay, az, bw, bx, by, bz):  # noqa: PLR0913
+def quat_mul_t(aw, ax, ay, az, bw, bx, by, bz):
     """Hamilton product a ⊗ b; returns (w, x, y, z)."""
     return (
         aw * bw - ax * bx - ay * by - az * bz,

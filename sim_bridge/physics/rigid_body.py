@@ -64,7 +64,7 @@ class RigidBodyParams(_RigidBodyFields):
 
 
 @jit
-def _deriv_t(m, jx, jy, jz, g, vn, ve, vd, qw, qx, qy, qz, p, q, r,  # noqa: PLR0913
+def _deriv_t(m, jx, jy, jz, g, vn, ve, vd, qw, qx, qy, qz, p, q, r,
              fx, fy, fz, mx, my, mz):
     an, ae, ad = rotate_t(qw, qx, qy, qz, fx / m, fy / m, fz / m)
     dqw = 0.5 * (-qx * p - qy * q - qz * r)
@@ -97,26 +97,41 @@ def rigid_body_rk4_t(B, s, fx, fy, fz, mx, my, mz, dt_s):
     jy = B.inertia_diag_kg_m2[1]
     jz = B.inertia_diag_kg_m2[2]
     g = B.gravity_m_s2
-    x0 = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12])
-    k1 = _deriv_t(m, jx, jy, jz, g, x0[3], x0[4], x0[5], x0[6], x0[7], x0[8], x0[9],
-                  x0[10], x0[11], x0[12], fx, fy, fz, mx, my, mz)
+    pn, pe, pd = s[0], s[1], s[2]
+    vn, ve, vd = s[3], s[4], s[5]
+    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+    p, q, r = s[10], s[11], s[12]
+    # Position does not enter the derivative: stages carry (v, q, ω) only.
+    a1 = _deriv_t(m, jx, jy, jz, g, vn, ve, vd, qw, qx, qy, qz, p, q, r, fx, fy, fz, mx, my, mz)
     h = 0.5 * dt_s
-    x1 = [x0[i] + h * k1[i] for i in range(13)]
-    k2 = _deriv_t(m, jx, jy, jz, g, x1[3], x1[4], x1[5], x1[6], x1[7], x1[8], x1[9],
-                  x1[10], x1[11], x1[12], fx, fy, fz, mx, my, mz)
-    x2 = [x0[i] + h * k2[i] for i in range(13)]
-    k3 = _deriv_t(m, jx, jy, jz, g, x2[3], x2[4], x2[5], x2[6], x2[7], x2[8], x2[9],
-                  x2[10], x2[11], x2[12], fx, fy, fz, mx, my, mz)
-    x3 = [x0[i] + dt_s * k3[i] for i in range(13)]
-    k4 = _deriv_t(m, jx, jy, jz, g, x3[3], x3[4], x3[5], x3[6], x3[7], x3[8], x3[9],
-                  x3[10], x3[11], x3[12], fx, fy, fz, mx, my, mz)
+    a2 = _deriv_t(m, jx, jy, jz, g, vn + h * a1[3], ve + h * a1[4], vd + h * a1[5],
+                  qw + h * a1[6], qx + h * a1[7], qy + h * a1[8], qz + h * a1[9],
+                  p + h * a1[10], q + h * a1[11], r + h * a1[12], fx, fy, fz, mx, my, mz)
+    a3 = _deriv_t(m, jx, jy, jz, g, vn + h * a2[3], ve + h * a2[4], vd + h * a2[5],
+                  qw + h * a2[6], qx + h * a2[7], qy + h * a2[8], qz + h * a2[9],
+                  p + h * a2[10], q + h * a2[11], r + h * a2[12], fx, fy, fz, mx, my, mz)
+    a4 = _deriv_t(m, jx, jy, jz, g, vn + dt_s * a3[3], ve + dt_s * a3[4], vd + dt_s * a3[5],
+                  qw + dt_s * a3[6], qx + dt_s * a3[7], qy + dt_s * a3[8], qz + dt_s * a3[9],
+                  p + dt_s * a3[10], q + dt_s * a3[11], r + dt_s * a3[12],
+                  fx, fy, fz, mx, my, mz)
     c = dt_s / 6.0
-    for i in range(13):
-        s[i] = x0[i] + c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    s[0] = pn + c * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0])
+    s[1] = pe + c * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1])
+    s[2] = pd + c * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2])
+    s[3] = vn + c * (a1[3] + 2.0 * a2[3] + 2.0 * a3[3] + a4[3])
+    s[4] = ve + c * (a1[4] + 2.0 * a2[4] + 2.0 * a3[4] + a4[4])
+    s[5] = vd + c * (a1[5] + 2.0 * a2[5] + 2.0 * a3[5] + a4[5])
+    s[6] = qw + c * (a1[6] + 2.0 * a2[6] + 2.0 * a3[6] + a4[6])
+    s[7] = qx + c * (a1[7] + 2.0 * a2[7] + 2.0 * a3[7] + a4[7])
+    s[8] = qy + c * (a1[8] + 2.0 * a2[8] + 2.0 * a3[8] + a4[8])
+    s[9] = qz + c * (a1[9] + 2.0 * a2[9] + 2.0 * a3[9] + a4[9])
+    s[10] = p + c * (a1[10] + 2.0 * a2[10] + 2.0 * a3[10] + a4[10])
+    s[11] = q + c * (a1[11] + 2.0 * a2[11] + 2.0 * a3[11] + a4[11])
+    s[12] = r + c * (a1[12] + 2.0 * a2[12] + 2.0 * a3[12] + a4[12])
     qw, qx, qy, qz = normalize_t(s[6], s[7], s[8], s[9])
     s[6] = qw
     s[7] = qx
     s[8] = qy
     s[9] = qz
     inv = 1.0 / dt_s
-    return (s[3] - x0[3]) * inv, (s[4] - x0[4]) * inv, (s[5] - x0[5]) * inv
+    return (s[3] - vn) * inv, (s[4] - ve) * inv, (s[5] - vd) * inv

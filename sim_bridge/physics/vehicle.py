@@ -36,9 +36,9 @@ from sim_bridge.physics._jit import PARALLEL_MIN_BATCH, batch_drivers, jit
 from sim_bridge.physics.cable import CableParams, DroneGeometry, contact_t
 from sim_bridge.physics.drag import DragParams, body_drag_t
 from sim_bridge.physics.llfc import (
-    LLFC_STATE_SIZE,
     LLFCMode,
     LLFCParams,
+    hover_throttle_from_pwm,
     llfc_initial_state,
     llfc_step_t,
 )
@@ -108,6 +108,10 @@ class GroundParams(_GroundFields):
         )
 
 
+SUPPORTED_FRAMES = ("octaquad_x",)
+"""Airframes the rotor layout supports (ArduPilot FRAME_CLASS 4 OctaQuad, FRAME_TYPE 1 X)."""
+
+
 class _SimFields(NamedTuple):
     rigid: RigidBodyParams
     drag: DragParams
@@ -126,13 +130,16 @@ class _SimFields(NamedTuple):
 class SimParams(_SimFields):
     """Every parameter of the simulated drone and its world (one physics step = ``dt_s``).
 
-    Build with keywords; anything omitted takes its documented default. The rotor layout
-    comes from ``sim_bridge.physics.geometry``.
+    Build with keywords; anything omitted takes its documented default. With
+    ``learned_hover`` (default) the LLFC's ``mot_thst_hover`` is replaced by the plant's
+    true hover throttle, what ArduPilot's MOT_HOVER_LEARN converges to in flight. The rotor layout
+    comes from ``sim_bridge.physics.geometry`` (``frame`` names it; only the coaxial X8
+    ``"octaquad_x"`` exists).
     """
 
     __slots__ = ()
 
-    def __new__(  # noqa: PLR0913
+    def __new__(
         cls,
         rigid: RigidBodyParams | None = None,
         drag: DragParams | None = None,
@@ -142,7 +149,12 @@ class SimParams(_SimFields):
         geometry_: DroneGeometry | None = None,
         ground: GroundParams | None = None,
         dt_s: float = 1.0 / 400.0,
+        frame: str = "octaquad_x",
+        learned_hover: bool = True,
     ) -> SimParams:
+        if frame not in SUPPORTED_FRAMES:
+            raise _validate.ParameterError(
+                f"unknown frame {frame!r}; supported: {', '.join(SUPPORTED_FRAMES)}")
         values = (
             (rigid, RigidBodyParams), (drag, DragParams), (propulsion, PropulsionParams),
             (llfc, LLFCParams), (cable, CableParams), (geometry_, DroneGeometry),
@@ -155,6 +167,12 @@ class SimParams(_SimFields):
                 raise _validate.ParameterError(
                     f"expected {kind.__name__}, got {type(v).__name__}")
             checked.append(v)
+        if learned_hover:
+            # MOT_THST_HOVER as ArduPilot's MOT_HOVER_LEARN converges to it: the throttle
+            # that makes the mixer output the plant's still-air hover command.
+            rb, prop, ll = checked[0], checked[2], checked[3]
+            _, _, pwm_h = hover_omega(prop, rb.mass_kg * rb.gravity_m_s2)
+            checked[3] = ll._replace(mot_thst_hover=hover_throttle_from_pwm(ll, pwm_h))
         return super().__new__(
             cls, *checked, _validate.time_step("dt_s", dt_s),
             geometry.PAIR_POS_FRD_M, geometry.UPPER_MOTOR, geometry.LOWER_MOTOR,
@@ -273,7 +291,7 @@ def ground_wrench_t(G, rb):
     touching = False
     for f in range(4):
         rx, ry, rz = G.feet_frd_m[f, 0], G.feet_frd_m[f, 1], G.feet_frd_m[f, 2]
-        ox, oy, oz = rotate_t(qw, qx, qy, qz, rx, ry, rz)
+        _, _, oz = rotate_t(qw, qx, qy, qz, rx, ry, rz)
         depth = rb[2] + oz - G.ground_down_m
         if depth <= 0.0:
             continue
@@ -302,7 +320,7 @@ def ground_wrench_t(G, rb):
 
 
 @jit
-def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcmd, pcmd,  # noqa: PLR0913, PLR0915
+def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcmd, pcmd,
               noise_k, rb_prev, dom):
     """One physics step of trajectory ``i`` (all state arrays of SimState passed as ``s``)."""
     rb = s.rb[i]
@@ -373,7 +391,7 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
     s.tick[i] += 1
 
 
-def _advance_batch(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, vcmd, yrcmd, pcmd,  # noqa: PLR0913
+def _advance_batch(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, vcmd, yrcmd, pcmd,
                    active, noise, n_steps):
     n = s.rb.shape[0]
     for i in numba.prange(n):
@@ -509,7 +527,7 @@ class Simulator:
 
     def reset(self, pos_ned_m: np.ndarray, yaw_rad: np.ndarray | float = 0.0, *,
               vel_ned_m_s: np.ndarray | None = None, airborne: bool = True) -> SimState:
-        """Place the batch at ``pos_ned_m`` (N, 3), level at ``yaw_rad``; hover-trimmed if airborne."""
+        """Place the batch at ``pos_ned_m`` (N, 3), level at ``yaw_rad``; trimmed if airborne."""
         pos = np.broadcast_to(np.asarray(pos_ned_m, dtype=np.float64), (self.n, 3))
         yaw = np.broadcast_to(np.asarray(yaw_rad, dtype=np.float64), (self.n,))
         self.state = self._initial(pos, yaw, airborne=airborne, vel=vel_ned_m_s)

@@ -1,0 +1,298 @@
+"""Parameters of the landing state machine: gate, abort rules, phases (frozen dataclasses).
+
+Every threshold the state machine uses is a field here, with its unit in the name and its
+default in the docstring. Construction validates everything and raises
+:class:`companion.control.errors.ParameterError`; ``dataclasses.replace`` re-validates.
+The arrays the vectorised ``step`` needs are derived once, at construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.control import _validate as V
+from companion.control.errors import ParameterError
+from companion.control.hlpc import HLPCParams
+from companion.control.phases import GateCheck, HandbackMode, Phase
+from companion.control.transitions import NUMERIC_CONDS, Cond
+
+__all__ = ["AbortParams", "GateParams", "LandingParams"]
+
+# Row layout of the float matrix stacked inside step: the eleven float Observations fields,
+# then time in phase and time since engagement.
+(OBS_Y, OBS_H, OBS_YAW, OBS_XR, OBS_YR, OBS_HR, OBS_YAWR, OBS_ROLL, OBS_ROLLR, OBS_PILOT,
+ OBS_AGE, OBS_T_PHASE, OBS_T_ENGAGED) = range(13)
+HLPC_ROWS = np.array([OBS_Y, OBS_H, OBS_YAW, OBS_YR, OBS_YAWR, OBS_PILOT])
+"""Observation rows in HLPCInput order."""
+_BIG_M = 1e6
+"""Half-width that turns a window test into a one-sided one (values are far below it)."""
+
+_GATE_ROW = {
+    GateCheck.Y_ZONE: OBS_Y, GateCheck.H_ZONE: OBS_H, GateCheck.Y_RATE: OBS_YR,
+    GateCheck.H_RATE: OBS_HR, GateCheck.ALONG_RATE: OBS_XR, GateCheck.ROLL: OBS_ROLL,
+    GateCheck.ROLL_RATE: OBS_ROLLR, GateCheck.YAW_ERR: OBS_YAW, GateCheck.YAW_RATE: OBS_YAWR,
+}
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, slots=True)
+class GateParams:
+    """TSLS intermediate target, target zone and gate limits (the gating table's content).
+
+    Zone and target are in the cable frame (y right of the conductor, h above it).
+
+    Attributes:
+        target_y_m: lateral target of ALIGN/GATE, m. Default 0.0.
+        target_h_m: height target of ALIGN/GATE, m. Default 1.2.
+        zone_y_min_m, zone_y_max_m: lateral extent of the target zone, m. Default ±0.15.
+        zone_h_min_m, zone_h_max_m: height extent of the target zone, m. Default 1.05–1.35.
+        max_y_rate_m_s: |lateral rate| limit, m/s. Default 0.10.
+        max_h_rate_m_s: |vertical rate| limit, m/s. Default 0.10.
+        max_along_rate_m_s: |along-conductor rate| limit, m/s. Default 0.20.
+        max_roll_rad: |roll| limit, rad. Default 0.08.
+        max_roll_rate_rad_s: |roll rate| limit, rad/s. Default 0.08.
+        max_yaw_err_rad: |yaw error| limit, rad. Default 0.10.
+        max_yaw_rate_rad_s: |yaw rate| limit, rad/s. Default 0.10.
+        hold_s: every check must have held this long, continuously, s. Default 1.0.
+
+    Limits may be ``inf`` (check disabled); the zone must be finite, above the conductor and
+    contain the target.
+    """
+
+    target_y_m: float = 0.0
+    target_h_m: float = 1.2
+    zone_y_min_m: float = -0.15
+    zone_y_max_m: float = 0.15
+    zone_h_min_m: float = 1.05
+    zone_h_max_m: float = 1.35
+    max_y_rate_m_s: float = 0.10
+    max_h_rate_m_s: float = 0.10
+    max_along_rate_m_s: float = 0.20
+    max_roll_rad: float = 0.08
+    max_roll_rate_rad_s: float = 0.08
+    max_yaw_err_rad: float = 0.10
+    max_yaw_rate_rad_s: float = 0.10
+    hold_s: float = 1.0
+    centre: np.ndarray = field(init=False, repr=False, compare=False)
+    """(G, 1) centre of each gate check (derived)."""
+    half: np.ndarray = field(init=False, repr=False, compare=False)
+    """(G, 1) half-width of each gate check: passes when |value − centre| <= half."""
+    rows: np.ndarray = field(init=False, repr=False, compare=False)
+    """(G,) observation row of each gate check (derived)."""
+
+    def __post_init__(self) -> None:
+        for name in ("target_y_m", "target_h_m", "zone_y_min_m", "zone_y_max_m",
+                     "zone_h_min_m", "zone_h_max_m"):
+            object.__setattr__(self, name, V.finite(name, getattr(self, name)))
+        for name in ("max_y_rate_m_s", "max_h_rate_m_s", "max_along_rate_m_s", "max_roll_rad",
+                     "max_roll_rate_rad_s", "max_yaw_err_rad", "max_yaw_rate_rad_s"):
+            object.__setattr__(self, name, V.limit(name, getattr(self, name)))
+        object.__setattr__(self, "hold_s", V.non_negative("hold_s", self.hold_s))
+        V.below("zone_y_min_m", self.zone_y_min_m, "zone_y_max_m", self.zone_y_max_m)
+        V.below("zone_h_min_m", self.zone_h_min_m, "zone_h_max_m", self.zone_h_max_m)
+        if self.zone_h_min_m <= 0.0:
+            raise ParameterError(f"zone_h_min_m must be > 0 (above the conductor), got "
+                                 f"{self.zone_h_min_m!r}")
+        if not (self.zone_y_min_m <= self.target_y_m <= self.zone_y_max_m
+                and self.zone_h_min_m <= self.target_h_m <= self.zone_h_max_m):
+            raise ParameterError("the target (target_y_m, target_h_m) must lie inside the zone")
+        yc, yh = 0.5 * (self.zone_y_min_m + self.zone_y_max_m), 0.5 * (self.zone_y_max_m - self.zone_y_min_m)
+        hc, hh = 0.5 * (self.zone_h_min_m + self.zone_h_max_m), 0.5 * (self.zone_h_max_m - self.zone_h_min_m)
+        lim = {
+            GateCheck.Y_ZONE: (yc, yh), GateCheck.H_ZONE: (hc, hh),
+            GateCheck.Y_RATE: (0.0, self.max_y_rate_m_s),
+            GateCheck.H_RATE: (0.0, self.max_h_rate_m_s),
+            GateCheck.ALONG_RATE: (0.0, self.max_along_rate_m_s),
+            GateCheck.ROLL: (0.0, self.max_roll_rad),
+            GateCheck.ROLL_RATE: (0.0, self.max_roll_rate_rad_s),
+            GateCheck.YAW_ERR: (0.0, self.max_yaw_err_rad),
+            GateCheck.YAW_RATE: (0.0, self.max_yaw_rate_rad_s),
+        }
+        object.__setattr__(self, "centre", _frozen(np.array([[lim[g][0]] for g in GateCheck])))
+        object.__setattr__(self, "half", _frozen(np.array([[lim[g][1]] for g in GateCheck])))
+        object.__setattr__(self, "rows", _frozen(np.array([_GATE_ROW[g] for g in GateCheck])))
+
+
+@dataclass(frozen=True, slots=True)
+class AbortParams:
+    """Thresholds of the abort rules and the phase timeouts.
+
+    Attributes:
+        max_cable_age_s: CABLE_STALE when the last fused scan is older, s. Default 0.5.
+        max_roll_rad: ROLL_LIMIT above this |roll|, rad. Default 0.35 (20°).
+        max_roll_rate_rad_s: ROLL_RATE_LIMIT above this |roll rate|, rad/s. Default 1.0.
+        descend_max_lateral_m: LATERAL_LIMIT above this |y| during DESCEND, m. Default 0.25.
+        abort_zone_h_m: ABORT_ZONE when at most this high above the conductor ... m.
+            Default 0.8.
+        abort_zone_y_m: ... and further than this to the side, m. Default 0.45.
+        approach_timeout_s, align_timeout_s, gate_timeout_s, descend_timeout_s,
+        touchdown_timeout_s: PHASE_TIMEOUT per phase, s. Defaults 40, 30, 20, 30, 10.
+        attempt_timeout_s: ATTEMPT_TIMEOUT since engagement, s. Default 120.
+
+    Timeouts and limits may be ``inf`` (rule disabled); the abort zone must be finite.
+    """
+
+    max_cable_age_s: float = 0.5
+    max_roll_rad: float = 0.35
+    max_roll_rate_rad_s: float = 1.0
+    descend_max_lateral_m: float = 0.25
+    abort_zone_h_m: float = 0.8
+    abort_zone_y_m: float = 0.45
+    approach_timeout_s: float = 40.0
+    align_timeout_s: float = 30.0
+    gate_timeout_s: float = 20.0
+    descend_timeout_s: float = 30.0
+    touchdown_timeout_s: float = 10.0
+    attempt_timeout_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_cable_age_s", "max_roll_rad", "max_roll_rate_rad_s",
+                     "descend_max_lateral_m", "approach_timeout_s", "align_timeout_s",
+                     "gate_timeout_s", "descend_timeout_s", "touchdown_timeout_s",
+                     "attempt_timeout_s"):
+            object.__setattr__(self, name, V.limit(name, getattr(self, name)))
+        object.__setattr__(self, "abort_zone_h_m", V.finite("abort_zone_h_m", self.abort_zone_h_m))
+        object.__setattr__(self, "abort_zone_y_m",
+                           V.non_negative("abort_zone_y_m", self.abort_zone_y_m))
+
+
+# Columns of the per-phase command table, for [v_x, v_y, v_dn, r]: offsets before the
+# saturation (targets, premultiplied by the gains), output masks, offsets after the mask.
+CMD_PRE = slice(0, 4)
+CMD_MASK = slice(4, 8)
+CMD_POST = slice(8, 12)
+
+
+@dataclass(frozen=True, slots=True)
+class LandingParams:
+    """Everything ``step`` needs. Sub-groups: ``hlpc``, ``gate``, ``aborts``.
+
+    Attributes:
+        hlpc: controller gains and output limits.
+        gate: TSLS target zone and gate limits (from the gating table).
+        aborts: abort thresholds and timeouts.
+        dls_target_h_m: DLS height target, m: the altitude loop aims this high above the
+            conductor; below the legs-zone contact height, so contact happens at
+            ``kp_h (h_contact − dls_target_h_m)`` descent rate. Default 0.0 (the conductor).
+        descend_rate_m_s: TSLS DESCEND rate, m/s (<= hlpc.max_descent_m_s). Default 0.15.
+        touchdown_push_m_s: downward setpoint in TOUCHDOWN, m/s (>= 0). Default 0.1.
+        touchdown_hold_s: contact must hold this long for LANDED, s. Default 1.0.
+        climb_rate_m_s: CLIMB_OUT rate, m/s (<= hlpc.max_climb_m_s). Default 0.8.
+        safe_height_m: CLIMB_OUT ends this high above the conductor, m. Default 3.0.
+        climb_out_max_s: CLIMB_OUT ends after this long in any case (blind climb), s.
+            Default 6.0.
+        handback_mode: mode requested in HANDBACK. Default LOITER.
+    """
+
+    hlpc: HLPCParams = field(default_factory=HLPCParams)
+    gate: GateParams = field(default_factory=GateParams)
+    aborts: AbortParams = field(default_factory=AbortParams)
+    dls_target_h_m: float = 0.0
+    descend_rate_m_s: float = 0.15
+    touchdown_push_m_s: float = 0.1
+    touchdown_hold_s: float = 1.0
+    climb_rate_m_s: float = 0.8
+    safe_height_m: float = 3.0
+    climb_out_max_s: float = 6.0
+    handback_mode: HandbackMode = HandbackMode.LOITER
+    phase_cmd: np.ndarray = field(init=False, repr=False, compare=False)
+    """(n_phases + 1, 12) command table per phase, columns CMD_PRE, CMD_MASK, CMD_POST
+    (derived; the last row serves out-of-range phase codes: all zero)."""
+    cond_rows: np.ndarray = field(init=False, repr=False, compare=False)
+    """(K1,) observation row of each numeric :class:`Cond` (derived)."""
+    cond_centre: np.ndarray = field(init=False, repr=False, compare=False)
+    """(K1, 1) centre of each numeric condition (derived)."""
+    cond_half: np.ndarray = field(init=False, repr=False, compare=False)
+    """(K1, 1) half-width: the condition holds when |value − centre| <= half (derived)."""
+    phase_commanding: np.ndarray = field(init=False, repr=False, compare=False)
+    """(n_phases + 1,) bool, the companion streams setpoints in this phase (derived)."""
+    phase_handback: np.ndarray = field(init=False, repr=False, compare=False)
+    """(n_phases + 1,) uint8 HandbackMode requested in this phase (derived)."""
+
+    def __post_init__(self) -> None:  # noqa: PLR0915
+        for name, cls in (("hlpc", HLPCParams), ("gate", GateParams), ("aborts", AbortParams)):
+            if not isinstance(getattr(self, name), cls):
+                raise ParameterError(f"{name} must be a {cls.__name__}")
+        set_ = object.__setattr__
+        set_(self, "dls_target_h_m", V.finite("dls_target_h_m", self.dls_target_h_m))
+        set_(self, "descend_rate_m_s", V.positive("descend_rate_m_s", self.descend_rate_m_s))
+        set_(self, "touchdown_push_m_s",
+             V.non_negative("touchdown_push_m_s", self.touchdown_push_m_s))
+        set_(self, "touchdown_hold_s", V.non_negative("touchdown_hold_s", self.touchdown_hold_s))
+        set_(self, "climb_rate_m_s", V.positive("climb_rate_m_s", self.climb_rate_m_s))
+        set_(self, "safe_height_m", V.positive("safe_height_m", self.safe_height_m))
+        set_(self, "climb_out_max_s", V.positive("climb_out_max_s", self.climb_out_max_s))
+        try:
+            set_(self, "handback_mode", HandbackMode(self.handback_mode))
+        except ValueError as exc:
+            raise ParameterError(f"handback_mode must be a HandbackMode, got "
+                                 f"{self.handback_mode!r}") from exc
+        if self.handback_mode == HandbackMode.NONE:
+            raise ParameterError("handback_mode must be BRAKE or LOITER (an abort ends in an "
+                                 "explicit mode change)")
+        h = self.hlpc
+        if self.descend_rate_m_s > h.max_descent_m_s:
+            raise ParameterError("descend_rate_m_s must be <= hlpc.max_descent_m_s")
+        if self.touchdown_push_m_s > h.max_descent_m_s:
+            raise ParameterError("touchdown_push_m_s must be <= hlpc.max_descent_m_s")
+        if self.climb_rate_m_s > h.max_climb_m_s:
+            raise ParameterError("climb_rate_m_s must be <= hlpc.max_climb_m_s")
+        if self.safe_height_m <= self.gate.zone_h_max_m:
+            raise ParameterError("safe_height_m must be above the gate zone (zone_h_max_m)")
+
+        n = len(Phase) + 1                     # last slot: out-of-range phase codes
+        cmd = np.zeros((n, 12))
+        g = self.gate
+
+        def row(ph: Phase, mask: tuple[float, float, float, float], vdn: float = 0.0,
+                y_t: float = 0.0, h_t: float = 0.0) -> None:
+            cmd[ph, CMD_PRE] = h.target_offset(y_t, h_t)[:, 0]
+            cmd[ph, CMD_MASK] = mask
+            cmd[ph, CMD_POST] = (0.0, 0.0, vdn, 0.0)
+
+        row(Phase.APPROACH, (1, 1, 1, 1), h_t=self.dls_target_h_m)
+        row(Phase.ALIGN, (1, 1, 1, 1), y_t=g.target_y_m, h_t=g.target_h_m)
+        row(Phase.GATE, (1, 1, 1, 1), y_t=g.target_y_m, h_t=g.target_h_m)
+        row(Phase.DESCEND, (1, 1, 0, 1), vdn=self.descend_rate_m_s)
+        row(Phase.TOUCHDOWN, (0, 0, 0, 0), vdn=self.touchdown_push_m_s)
+        row(Phase.CLIMB_OUT, (0, 0, 0, 0), vdn=-self.climb_rate_m_s)
+        set_(self, "phase_cmd", _frozen(cmd))
+
+        a = self.aborts
+        spec: dict[Cond, tuple[int, float, float]] = {
+            Cond(int(c)): (int(g.rows[i]), float(g.centre[i, 0]), float(g.half[i, 0]))
+            for i, c in enumerate(GateCheck)}
+        spec.update({
+            Cond.ROLL_OK: (OBS_ROLL, 0.0, a.max_roll_rad),
+            Cond.ROLL_RATE_OK: (OBS_ROLLR, 0.0, a.max_roll_rate_rad_s),
+            Cond.NEAR_SIDE: (OBS_Y, 0.0, a.abort_zone_y_m),
+            Cond.LOW: (OBS_H, a.abort_zone_h_m - _BIG_M, _BIG_M),
+            Cond.LATERAL_OK: (OBS_Y, 0.0, a.descend_max_lateral_m),
+            Cond.FRESH: (OBS_AGE, 0.0, a.max_cable_age_s),
+            Cond.APPROACH_TIME_OK: (OBS_T_PHASE, 0.0, a.approach_timeout_s),
+            Cond.ALIGN_TIME_OK: (OBS_T_PHASE, 0.0, a.align_timeout_s),
+            Cond.GATE_TIME_OK: (OBS_T_PHASE, 0.0, a.gate_timeout_s),
+            Cond.DESCEND_TIME_OK: (OBS_T_PHASE, 0.0, a.descend_timeout_s),
+            Cond.TOUCHDOWN_TIME_OK: (OBS_T_PHASE, 0.0, a.touchdown_timeout_s),
+            Cond.ATTEMPT_TIME_OK: (OBS_T_ENGAGED, 0.0, a.attempt_timeout_s),
+            Cond.TOUCHDOWN_PENDING: (OBS_T_PHASE, 0.0, self.touchdown_hold_s),
+            Cond.CLIMB_PENDING: (OBS_T_PHASE, 0.0, self.climb_out_max_s),
+            Cond.BELOW_SAFE: (OBS_H, self.safe_height_m - _BIG_M, _BIG_M),
+        })
+        set_(self, "cond_rows", _frozen(np.array([spec[c][0] for c in NUMERIC_CONDS])))
+        set_(self, "cond_centre", _frozen(np.array([[spec[c][1]] for c in NUMERIC_CONDS])))
+        set_(self, "cond_half", _frozen(np.array([[spec[c][2]] for c in NUMERIC_CONDS])))
+
+        commanding = np.zeros(n, dtype=bool)
+        commanding[[Phase.APPROACH, Phase.ALIGN, Phase.GATE, Phase.DESCEND, Phase.TOUCHDOWN,
+                    Phase.ABORT, Phase.CLIMB_OUT]] = True
+        set_(self, "phase_commanding", _frozen(commanding))
+        handback = np.zeros(n, dtype=np.uint8)
+        handback[Phase.HANDBACK] = int(self.handback_mode)
+        set_(self, "phase_handback", _frozen(handback))

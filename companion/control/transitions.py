@@ -1,0 +1,243 @@
+"""THE transition table of the landing state machine (rule 1: every transition lives here).
+
+Each row reads "in any of these phases, when all of these conditions hold, go to that
+phase, for that reason". A condition is an atomic :class:`Cond` flag or its negation
+(:func:`no`). Rows are tried in order and the first one that matches wins, so the order is
+the priority (aborts first). A phase with no matching row stays where it is: every phase
+ends with an implicit "→ itself, NONE" row. An out-of-range phase code goes to ABORT with
+``INVALID_STATE``, so nothing ever falls through.
+
+``companion.control.landing.step`` computes the (K, N) matrix of :class:`Cond` flags and
+applies the compiled table with a single matrix product: for row r the number of unmet
+literals is ``T_r + Σ_k coef_rk · C_k`` (+ a large number if the phase is not a source),
+and the first row with none unmet is taken (argmin of ``R · unmet + r``). The thresholds
+behind each condition are fields of :class:`companion.control.params.LandingParams`, named
+in the docstrings below. :func:`table_markdown` renders the table for the docs.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import NamedTuple
+
+import numpy as np
+
+from companion.control.phases import Phase, Reason
+
+__all__ = ["ACTIVE", "BOOL_CONDS", "FLYING", "NUMERIC_CONDS", "TRANSITIONS", "CompiledTable",
+           "Cond", "Lit", "Transition", "compile_table", "no", "table_markdown"]
+
+
+class Cond(IntEnum):
+    """Atomic conditions: the rows of the condition matrix, in this order.
+
+    The first ones are numeric, each ``|value − centre| <= half`` ("inside"); then
+    booleans. NaN values are never inside.
+    """
+
+    GATE_Y_ZONE = 0
+    """y within [gate.zone_y_min_m, gate.zone_y_max_m]."""
+    GATE_H_ZONE = 1
+    """h within [gate.zone_h_min_m, gate.zone_h_max_m]."""
+    GATE_Y_RATE = 2
+    """|ẏ| <= gate.max_y_rate_m_s."""
+    GATE_H_RATE = 3
+    """|ḣ| <= gate.max_h_rate_m_s."""
+    GATE_ALONG_RATE = 4
+    """|ẋ| <= gate.max_along_rate_m_s."""
+    GATE_ROLL = 5
+    """|roll| <= gate.max_roll_rad."""
+    GATE_ROLL_RATE = 6
+    """|roll rate| <= gate.max_roll_rate_rad_s."""
+    GATE_YAW_ERR = 7
+    """|yaw error| <= gate.max_yaw_err_rad."""
+    GATE_YAW_RATE = 8
+    """|yaw rate| <= gate.max_yaw_rate_rad_s."""
+    ROLL_OK = 9
+    """|roll| <= aborts.max_roll_rad."""
+    ROLL_RATE_OK = 10
+    """|roll rate| <= aborts.max_roll_rate_rad_s."""
+    NEAR_SIDE = 11
+    """|y| <= aborts.abort_zone_y_m."""
+    LOW = 12
+    """h < aborts.abort_zone_h_m."""
+    LATERAL_OK = 13
+    """|y| <= aborts.descend_max_lateral_m."""
+    FRESH = 14
+    """cable age <= aborts.max_cable_age_s (NaN and inf are not fresh)."""
+    APPROACH_TIME_OK = 15
+    """time in phase <= aborts.approach_timeout_s."""
+    ALIGN_TIME_OK = 16
+    """time in phase <= aborts.align_timeout_s."""
+    GATE_TIME_OK = 17
+    """time in phase <= aborts.gate_timeout_s."""
+    DESCEND_TIME_OK = 18
+    """time in phase <= aborts.descend_timeout_s."""
+    TOUCHDOWN_TIME_OK = 19
+    """time in phase <= aborts.touchdown_timeout_s."""
+    ATTEMPT_TIME_OK = 20
+    """time since engagement <= aborts.attempt_timeout_s."""
+    TOUCHDOWN_PENDING = 21
+    """time in phase <= touchdown_hold_s."""
+    CLIMB_PENDING = 22
+    """time in phase <= climb_out_max_s."""
+    BELOW_SAFE = 23
+    """h < safe_height_m."""
+    CABLE_VALID = 24
+    """``obs.cable_valid``: the estimator has a fix and the feed is alive."""
+    PILOT_ABORT = 25
+    """``obs.pilot_abort``."""
+    ENGAGE = 26
+    """``obs.engage``."""
+    CONTACT = 27
+    """``obs.contact``: some part of the drone touches the conductor."""
+    LEGS = 28
+    """``obs.cable_in_legs_zone``."""
+    INPUT_OK = 29
+    """Every float observation except ``cable_age_s`` is finite."""
+    GATE_HELD = 30
+    """In GATE, every gate check has passed continuously for gate.hold_s."""
+    STRATEGY_DLS = 31
+    """The trajectory flies the direct strategy."""
+
+
+NUMERIC_CONDS = tuple(c for c in Cond if c < Cond.CABLE_VALID)
+"""Conditions computed as ``|value − centre| <= half``."""
+BOOL_CONDS = tuple(c for c in Cond if c >= Cond.CABLE_VALID)
+"""Boolean conditions, in matrix-row order."""
+
+
+class Lit(NamedTuple):
+    """A literal: ``cond`` must be ``value``."""
+
+    cond: Cond
+    value: bool = True
+
+    def __str__(self) -> str:
+        return self.cond.name if self.value else f"not {self.cond.name}"
+
+
+def no(cond: Cond) -> Lit:
+    """The literal "``cond`` is false"."""
+    return Lit(cond, False)
+
+
+class Transition(NamedTuple):
+    """One row: from any of ``sources``, when every literal of ``when``, go to ``target``."""
+
+    sources: frozenset[Phase]
+    when: tuple[Lit, ...]
+    target: Phase
+    reason: Reason
+
+
+P = Phase
+ACTIVE = frozenset({P.APPROACH, P.ALIGN, P.GATE, P.DESCEND, P.TOUCHDOWN})
+"""Phases in which a landing is under way (abort rules apply)."""
+FLYING = ACTIVE - {P.TOUCHDOWN}
+"""Active phases before contact."""
+
+
+def _row(sources: Phase | frozenset[Phase], when: tuple[Cond | Lit, ...], target: Phase,
+         reason: Reason) -> Transition:
+    src = sources if isinstance(sources, frozenset) else frozenset({sources})
+    lits = tuple(w if isinstance(w, Lit) else Lit(w) for w in when)
+    return Transition(src, lits, target, reason)
+
+
+C = Cond
+_ENGAGE_OK = (C.ENGAGE, C.INPUT_OK, C.CABLE_VALID, C.FRESH, no(C.CONTACT), no(C.PILOT_ABORT))
+
+TRANSITIONS: tuple[Transition, ...] = (
+    # --- aborts, highest priority first --------------------------------------------------
+    _row(ACTIVE, (C.PILOT_ABORT,), P.ABORT, Reason.PILOT_ABORT),
+    _row(FLYING, (no(C.CABLE_VALID),), P.ABORT, Reason.CABLE_LOST),
+    _row(ACTIVE, (no(C.INPUT_OK),), P.ABORT, Reason.INVALID_INPUT),
+    _row(FLYING, (C.CONTACT, no(C.LEGS)), P.ABORT, Reason.CAGE_STRIKE),
+    # --- contact -------------------------------------------------------------------------
+    _row(FLYING, (C.CONTACT, C.LEGS), P.TOUCHDOWN, Reason.LEGS_CONTACT),
+    _row(P.TOUCHDOWN, (no(C.CONTACT),), P.ABORT, Reason.CONTACT_LOST),
+    _row(P.TOUCHDOWN, (no(C.LEGS),), P.ABORT, Reason.CONTACT_LOST),
+    # --- flight-envelope aborts ----------------------------------------------------------
+    _row(FLYING, (no(C.FRESH),), P.ABORT, Reason.CABLE_STALE),
+    _row(FLYING, (no(C.ROLL_OK),), P.ABORT, Reason.ROLL_LIMIT),
+    _row(FLYING, (no(C.ROLL_RATE_OK),), P.ABORT, Reason.ROLL_RATE_LIMIT),
+    _row(FLYING, (C.LOW, no(C.NEAR_SIDE)), P.ABORT, Reason.ABORT_ZONE),
+    _row(P.DESCEND, (no(C.LATERAL_OK),), P.ABORT, Reason.LATERAL_LIMIT),
+    _row(P.APPROACH, (no(C.APPROACH_TIME_OK),), P.ABORT, Reason.PHASE_TIMEOUT),
+    _row(P.ALIGN, (no(C.ALIGN_TIME_OK),), P.ABORT, Reason.PHASE_TIMEOUT),
+    _row(P.GATE, (no(C.GATE_TIME_OK),), P.ABORT, Reason.PHASE_TIMEOUT),
+    _row(P.DESCEND, (no(C.DESCEND_TIME_OK),), P.ABORT, Reason.PHASE_TIMEOUT),
+    _row(P.TOUCHDOWN, (no(C.TOUCHDOWN_TIME_OK),), P.ABORT, Reason.PHASE_TIMEOUT),
+    _row(ACTIVE, (no(C.ATTEMPT_TIME_OK),), P.ABORT, Reason.ATTEMPT_TIMEOUT),
+    # --- progress ------------------------------------------------------------------------
+    _row(P.ALIGN, (C.GATE_Y_ZONE, C.GATE_H_ZONE), P.GATE, Reason.ZONE_REACHED),
+    _row(P.GATE, (C.GATE_HELD,), P.DESCEND, Reason.GATE_PASSED),
+    _row(P.GATE, (no(C.GATE_Y_ZONE),), P.ALIGN, Reason.ZONE_LEFT),
+    _row(P.GATE, (no(C.GATE_H_ZONE),), P.ALIGN, Reason.ZONE_LEFT),
+    _row(P.TOUCHDOWN, (no(C.TOUCHDOWN_PENDING),), P.LANDED, Reason.TOUCHDOWN_COMPLETE),
+    # --- abort sequence ------------------------------------------------------------------
+    _row(P.ABORT, (), P.CLIMB_OUT, Reason.CLIMB_OUT_STARTED),
+    _row(P.CLIMB_OUT, (C.CABLE_VALID, C.FRESH, C.INPUT_OK, no(C.BELOW_SAFE)), P.HANDBACK,
+         Reason.SAFE_HEIGHT_REACHED),
+    _row(P.CLIMB_OUT, (no(C.CLIMB_PENDING),), P.HANDBACK, Reason.CLIMB_OUT_TIMEOUT),
+    # --- engagement ----------------------------------------------------------------------
+    _row(P.IDLE, (*_ENGAGE_OK, C.STRATEGY_DLS), P.APPROACH, Reason.ENGAGED),
+    _row(P.IDLE, (*_ENGAGE_OK, no(C.STRATEGY_DLS)), P.ALIGN, Reason.ENGAGED),
+)
+"""The rows, in priority order. LANDED and HANDBACK have none: they are terminal."""
+
+
+class CompiledTable(NamedTuple):
+    """The table as arrays (R rows = table rows, one stay row per phase, one invalid row).
+
+    Attributes:
+        coef: (R, K) float, R × (literal coefficient): +R for "must be false", −R for
+            "must be true", 0 for "don't care".
+        base: (R, n_phases + 1) float, R × (number of "must be true" literals, + K + 1 if
+            the phase (column; the last is any out-of-range code) is not a source) + r.
+        target: (R,) uint8 next phase.
+        reason: (R,) uint8 reason code.
+    """
+
+    coef: np.ndarray
+    base: np.ndarray
+    target: np.ndarray
+    reason: np.ndarray
+
+
+def compile_table(rows: tuple[Transition, ...] = TRANSITIONS) -> CompiledTable:
+    """Arrays for ``step`` (see the module docstring for the arithmetic)."""
+    n_ph, n_c = len(Phase), len(Cond)
+    all_rows = [*rows, *(Transition(frozenset({p}), (), p, Reason.NONE) for p in Phase)]
+    n_r = len(all_rows) + 1
+    coef = np.zeros((n_r, n_c))
+    base = np.full((n_r, n_ph + 1), float(n_c + 1))
+    for j, r in enumerate(all_rows):
+        n_true = 0
+        for lit in r.when:
+            coef[j, lit.cond] = -1.0 if lit.value else 1.0
+            n_true += lit.value
+        base[j] = n_true + np.where([p in r.sources for p in Phase] + [False], 0.0, n_c + 1)
+    base[-1] = n_c + 1
+    base[-1, -1] = 0.0                                     # out-of-range phase → ABORT
+    coef *= n_r
+    base = base * n_r + np.arange(n_r)[:, None]
+    target = np.array([int(r.target) for r in all_rows] + [int(P.ABORT)], dtype=np.uint8)
+    reason = np.array([int(r.reason) for r in all_rows] + [int(Reason.INVALID_STATE)],
+                      dtype=np.uint8)
+    for a in (coef, base, target, reason):
+        a.setflags(write=False)
+    return CompiledTable(coef, base, target, reason)
+
+
+def table_markdown(rows: tuple[Transition, ...] = TRANSITIONS) -> str:
+    """The table as Markdown, in priority order (for docs and the panel's help page)."""
+    lines = ["| # | from | when (all of) | to | reason |", "| --- | --- | --- | --- | --- |"]
+    for i, r in enumerate(rows, 1):
+        src = ", ".join(p.name for p in sorted(r.sources))
+        when = " and ".join(str(lit) for lit in r.when) or "always"
+        lines.append(f"| {i} | {src} | {when} | {r.target.name} | {r.reason.name} |")
+    lines.append("| – | any | no row above matches | same phase | NONE |")
+    lines.append("| – | out-of-range code | always | ABORT | INVALID_STATE |")
+    return "\n".join(lines)
