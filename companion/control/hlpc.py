@@ -201,7 +201,9 @@ def hlpc_kernel(p: HLPCParams, rate_f: np.ndarray, t_prev_s: np.ndarray, z: np.n
     # fmax/fmin: even an overflow of absurd finite inputs cannot leave the limits.
     np.fmax(cmd, p.lo, out=cmd)
     np.fmin(cmd, p.hi, out=cmd)
-    return f.T, dt * 0.0 + t_s, cmd
+    t_new = np.empty_like(dt)
+    t_new[...] = t_s
+    return f.T, t_new, cmd
 
 
 def cable_to_body(cmd: np.ndarray, yaw_err_rad: np.ndarray) -> np.ndarray:

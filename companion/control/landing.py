@@ -31,19 +31,30 @@ from companion.control.params import (
     LandingParams,
 )
 from companion.control.phases import GateCheck, Phase, Reason, Strategy
-from companion.control.transitions import compile_table
+from companion.control.transitions import (
+    GATE_CONDS,
+    HELD_CONDS,
+    N_PHASE_ROWS,
+    WINDOW_CONDS,
+    Cond,
+    compile_table,
+)
 
 __all__ = ["LandingOutputs", "LandingState", "Observations", "init_state", "observations",
            "step"]
 
 _TABLE = compile_table()
 _N_FLOAT = 10          # leading float fields of Observations that must be finite
-_N_OBS = 11            # float fields (the eleventh, cable_age_s, may be NaN/inf: stale)
 _N_GATE = len(GateCheck)
+_N_COND_ROWS = N_PHASE_ROWS + len(Cond)
+_N_WINDOWS = N_PHASE_ROWS + len(WINDOW_CONDS)
+_ROW_INPUT_OK = N_PHASE_ROWS + Cond.INPUT_OK
+_ROW_IN_GATE = int(Phase.GATE)
+_GATE_ROWS = slice(N_PHASE_ROWS + GATE_CONDS[0], N_PHASE_ROWS + GATE_CONDS[-1] + 1)
+_GATE_DEV = _GATE_ROWS                         # same rows in the window deviations
+_HELD_ROWS = slice(N_PHASE_ROWS + HELD_CONDS[0], N_PHASE_ROWS + HELD_CONDS[-1] + 1)
 _ABORT = np.uint8(Phase.ABORT)
-_GATE = np.uint8(Phase.GATE)
 _ENGAGED = np.uint8(Reason.ENGAGED)
-_DLS = np.uint8(Strategy.DLS)
 
 
 class Observations(NamedTuple):
@@ -122,6 +133,7 @@ class LandingOutputs(NamedTuple):
         gate_value: (N, G) value of each :class:`GateCheck` (|x − centre|).
         gate_limit: (G,) its limit (half-width).
         gate_pass: (N, G) bool, the check passes now.
+        gate_held_s: (N, G) how long it has passed continuously in GATE, s (0 if not).
     """
 
     vel_body_m_s: np.ndarray
@@ -134,6 +146,7 @@ class LandingOutputs(NamedTuple):
     gate_value: np.ndarray
     gate_limit: np.ndarray
     gate_pass: np.ndarray
+    gate_held_s: np.ndarray
 
 
 def init_state(n: int, strategy: Strategy | int | np.ndarray, t_s: float = 0.0,
@@ -191,30 +204,30 @@ def step(params: LandingParams, state: LandingState, obs: Observations,
         (new state, outputs). See :class:`LandingOutputs`.
     """
     p = params
-    tph = t_s - state.phase_t0_s
-    raw = np.array((*obs[:_N_OBS], tph, t_s - state.engage_t_s), dtype=np.float64)  # (13, N)
+    raw = np.array((*obs, t_s - state.phase_t0_s, t_s - state.engage_t_s, state.strategy,
+                    state.phase), dtype=np.float64)                              # (20, N)
     fin = np.isfinite(raw[:_N_FLOAT])
     ok_in = fin.all(0)
-    np.copyto(raw[:_N_FLOAT], 0.0, where=~fin)           # arithmetic below sees zeros
-    phase = state.phase
+    np.logical_not(fin, out=fin)
+    np.copyto(raw[:_N_FLOAT], 0.0, where=fin)            # the arithmetic below sees zeros
 
-    # Numeric conditions in one go: |value − centre| <= half (the first G are the gate).
-    dev = raw.take(p.cond_rows, 0)
-    np.subtract(dev, p.cond_centre, out=dev)
+    # Condition matrix: phase one-hot, window tests |value − centre| <= half, INPUT_OK,
+    # gate timers (layout: transitions.N_PHASE_ROWS).
+    n = raw.shape[1]
+    cond = np.empty((_N_COND_ROWS, n), dtype=bool)
+    dev = raw.take(p.window_rows, 0)
+    np.subtract(dev, p.window_centre, out=dev)
     np.abs(dev, out=dev)
-    inside = dev <= p.cond_half                                    # (K1, N)
-    gpass = inside[:_N_GATE]
-    # Gate timers: since when each check has passed while in GATE; inf re-arms.
-    since = np.fmin(state.gate_since_s.T, t_s)
-    np.copyto(since, np.inf, where=~(gpass & (phase == _GATE)))
-    gate_held = since.max(0) <= t_s - p.gate.hold_s
+    np.less_equal(dev, p.window_half, out=cond[:_N_WINDOWS])
+    cond[_ROW_INPUT_OK] = ok_in
+    gpass = cond[_GATE_ROWS]
+    since = np.fmin(state.gate_since_s.T, t_s)           # re-armed (inf) on any violation
+    np.copyto(since, np.inf, where=~(gpass & cond[_ROW_IN_GATE]))
+    held = t_s - since
+    np.greater_equal(held, p.gate.hold_s, out=cond[_HELD_ROWS])
 
-    flags = np.array((*obs[_N_OBS:], ok_in, gate_held, state.strategy == _DLS))
-    cond = np.concatenate((inside, flags))                         # (K, N), Cond order
-
-    # Transition: the first row with no unmet literal (see transitions.py).
-    key = np.dot(_TABLE.coef, cond) + _TABLE.base.take(phase, 1, mode="clip")
-    row = key.argmin(0)
+    # Transition: first row with no unmet requirement, one matrix product (transitions.py).
+    row = np.dot(_TABLE.coef, cond).argmin(0)
     new_phase = _TABLE.target.take(row)
     reason = _TABLE.reason.take(row)
     changed = reason != 0
@@ -238,15 +251,8 @@ def step(params: LandingParams, state: LandingState, obs: Observations,
     new_state = LandingState(new_phase, state.strategy, t0, t_eng, since.T, last, abort_reason,
                              HLPCState(rate_f, t_h))
     out = LandingOutputs(
-        vel_body_m_s=cable_to_body(cmd, yaw),
-        yaw_rate_rad_s=cmd[3],
-        vel_cable_m_s=cmd[:3].T,
-        phase=new_phase,
-        reason=reason,
-        commanding=p.phase_commanding.take(new_phase, mode="clip"),
-        handback_mode=p.phase_handback.take(new_phase, mode="clip"),
-        gate_value=dev[:_N_GATE].T,
-        gate_limit=p.gate.half[:, 0],
-        gate_pass=gpass.T,
-    )
+        cable_to_body(cmd, yaw), cmd[3], cmd[:3].T, new_phase, reason,
+        p.phase_commanding.take(new_phase, mode="clip"),
+        p.phase_handback.take(new_phase, mode="clip"),
+        dev[_GATE_DEV].T, p.gate.half[:, 0], gpass.T, np.fmax(held, 0.0).T)
     return new_state, out

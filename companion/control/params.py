@@ -15,15 +15,16 @@ import numpy as np
 from companion.control import _validate as V
 from companion.control.errors import ParameterError
 from companion.control.hlpc import HLPCParams
-from companion.control.phases import GateCheck, HandbackMode, Phase
-from companion.control.transitions import NUMERIC_CONDS, Cond
+from companion.control.phases import GateCheck, HandbackMode, Phase, Strategy
+from companion.control.transitions import WINDOW_CONDS, Cond
 
 __all__ = ["AbortParams", "GateParams", "LandingParams"]
 
-# Row layout of the float matrix stacked inside step: the eleven float Observations fields,
-# then time in phase and time since engagement.
+# Row layout of the matrix stacked inside step: the sixteen Observations fields (eleven
+# floats, five booleans), then time in phase, time since engagement, strategy and phase.
 (OBS_Y, OBS_H, OBS_YAW, OBS_XR, OBS_YR, OBS_HR, OBS_YAWR, OBS_ROLL, OBS_ROLLR, OBS_PILOT,
- OBS_AGE, OBS_T_PHASE, OBS_T_ENGAGED) = range(13)
+ OBS_AGE, OBS_VALID, OBS_PILOT_ABORT, OBS_ENGAGE, OBS_CONTACT, OBS_LEGS,
+ OBS_T_PHASE, OBS_T_ENGAGED, OBS_STRATEGY, OBS_PHASE) = range(20)
 HLPC_ROWS = np.array([OBS_Y, OBS_H, OBS_YAW, OBS_YR, OBS_YAWR, OBS_PILOT])
 """Observation rows in HLPCInput order."""
 _BIG_M = 1e6
@@ -204,12 +205,13 @@ class LandingParams:
     phase_cmd: np.ndarray = field(init=False, repr=False, compare=False)
     """(n_phases + 1, 12) command table per phase, columns CMD_PRE, CMD_MASK, CMD_POST
     (derived; the last row serves out-of-range phase codes: all zero)."""
-    cond_rows: np.ndarray = field(init=False, repr=False, compare=False)
-    """(K1,) observation row of each numeric :class:`Cond` (derived)."""
-    cond_centre: np.ndarray = field(init=False, repr=False, compare=False)
-    """(K1, 1) centre of each numeric condition (derived)."""
-    cond_half: np.ndarray = field(init=False, repr=False, compare=False)
-    """(K1, 1) half-width: the condition holds when |value − centre| <= half (derived)."""
+    window_rows: np.ndarray = field(init=False, repr=False, compare=False)
+    """(W,) observation row of each window test: the phase one-hot block, then every window
+    :class:`Cond` (derived)."""
+    window_centre: np.ndarray = field(init=False, repr=False, compare=False)
+    """(W, 1) centre of each window test (derived)."""
+    window_half: np.ndarray = field(init=False, repr=False, compare=False)
+    """(W, 1) half-width: the test holds when |value − centre| <= half (derived)."""
     phase_commanding: np.ndarray = field(init=False, repr=False, compare=False)
     """(n_phases + 1,) bool, the companion streams setpoints in this phase (derived)."""
     phase_handback: np.ndarray = field(init=False, repr=False, compare=False)
@@ -284,10 +286,19 @@ class LandingParams:
             Cond.TOUCHDOWN_PENDING: (OBS_T_PHASE, 0.0, self.touchdown_hold_s),
             Cond.CLIMB_PENDING: (OBS_T_PHASE, 0.0, self.climb_out_max_s),
             Cond.BELOW_SAFE: (OBS_H, self.safe_height_m - _BIG_M, _BIG_M),
+            Cond.CABLE_VALID: (OBS_VALID, 1.0, 0.5),
+            Cond.PILOT_ABORT: (OBS_PILOT_ABORT, 1.0, 0.5),
+            Cond.ENGAGE: (OBS_ENGAGE, 1.0, 0.5),
+            Cond.CONTACT: (OBS_CONTACT, 1.0, 0.5),
+            Cond.LEGS: (OBS_LEGS, 1.0, 0.5),
+            Cond.STRATEGY_DLS: (OBS_STRATEGY, float(Strategy.DLS), 0.5),
         })
-        set_(self, "cond_rows", _frozen(np.array([spec[c][0] for c in NUMERIC_CONDS])))
-        set_(self, "cond_centre", _frozen(np.array([[spec[c][1]] for c in NUMERIC_CONDS])))
-        set_(self, "cond_half", _frozen(np.array([[spec[c][2]] for c in NUMERIC_CONDS])))
+        windows = [(OBS_PHASE, float(ph), 0.5) for ph in Phase]
+        windows.append((OBS_PHASE, len(Phase) - 0.5 + _BIG_M, _BIG_M))   # out-of-range code
+        windows += [spec[c] for c in WINDOW_CONDS]
+        set_(self, "window_rows", _frozen(np.array([w[0] for w in windows])))
+        set_(self, "window_centre", _frozen(np.array([[w[1]] for w in windows])))
+        set_(self, "window_half", _frozen(np.array([[w[2]] for w in windows])))
 
         commanding = np.zeros(n, dtype=bool)
         commanding[[Phase.APPROACH, Phase.ALIGN, Phase.GATE, Phase.DESCEND, Phase.TOUCHDOWN,

@@ -7,10 +7,12 @@ the priority (aborts first). A phase with no matching row stays where it is: eve
 ends with an implicit "→ itself, NONE" row. An out-of-range phase code goes to ABORT with
 ``INVALID_STATE``, so nothing ever falls through.
 
-``companion.control.landing.step`` computes the (K, N) matrix of :class:`Cond` flags and
-applies the compiled table with a single matrix product: for row r the number of unmet
-literals is ``T_r + Σ_k coef_rk · C_k`` (+ a large number if the phase is not a source),
-and the first row with none unmet is taken (argmin of ``R · unmet + r``). The thresholds
+``companion.control.landing.step`` computes a (M, N) 0/1 matrix: a one-hot block of the
+current phase, then every :class:`Cond`. The number of unmet requirements of row r is
+linear in it (``1 − Σ_{p∈sources} onehot_p`` for the phase, ``1 − C_k`` per "true" literal,
+``C_k`` per "false" one), and exactly one phase row is 1, so every constant can ride on
+the phase block: ``key = coef @ matrix`` with ``key_r = R · unmet_r + r``, and the first
+matching row is ``argmin(key)`` — one matrix product for the whole table. The thresholds
 behind each condition are fields of :class:`companion.control.params.LandingParams`, named
 in the docstrings below. :func:`table_markdown` renders the table for the docs.
 """
@@ -24,15 +26,17 @@ import numpy as np
 
 from companion.control.phases import Phase, Reason
 
-__all__ = ["ACTIVE", "BOOL_CONDS", "FLYING", "NUMERIC_CONDS", "TRANSITIONS", "CompiledTable",
-           "Cond", "Lit", "Transition", "compile_table", "no", "table_markdown"]
+__all__ = ["ACTIVE", "FLYING", "GATE_CONDS", "HELD_CONDS", "N_PHASE_ROWS", "TRANSITIONS",
+           "WINDOW_CONDS", "CompiledTable", "Cond", "Lit", "Transition", "compile_table", "no",
+           "table_markdown"]
 
 
 class Cond(IntEnum):
-    """Atomic conditions: the rows of the condition matrix, in this order.
+    """Atomic conditions the table refers to.
 
-    The first ones are numeric, each ``|value − centre| <= half`` ("inside"); then
-    booleans. NaN values are never inside.
+    All but the last ten are "window" tests ``|value − centre| <= half`` on one observation
+    row, evaluated together (NaN is never inside; booleans are windows around 1 or 0). The
+    last ten are computed: INPUT_OK and the per-check gate timers.
     """
 
     GATE_Y_ZONE = 0
@@ -60,7 +64,7 @@ class Cond(IntEnum):
     NEAR_SIDE = 11
     """|y| <= aborts.abort_zone_y_m."""
     LOW = 12
-    """h < aborts.abort_zone_h_m."""
+    """h <= aborts.abort_zone_h_m."""
     LATERAL_OK = 13
     """|y| <= aborts.descend_max_lateral_m."""
     FRESH = 14
@@ -82,7 +86,7 @@ class Cond(IntEnum):
     CLIMB_PENDING = 22
     """time in phase <= climb_out_max_s."""
     BELOW_SAFE = 23
-    """h < safe_height_m."""
+    """h <= safe_height_m."""
     CABLE_VALID = 24
     """``obs.cable_valid``: the estimator has a fix and the feed is alive."""
     PILOT_ABORT = 25
@@ -93,18 +97,31 @@ class Cond(IntEnum):
     """``obs.contact``: some part of the drone touches the conductor."""
     LEGS = 28
     """``obs.cable_in_legs_zone``."""
-    INPUT_OK = 29
-    """Every float observation except ``cable_age_s`` is finite."""
-    GATE_HELD = 30
-    """In GATE, every gate check has passed continuously for gate.hold_s."""
-    STRATEGY_DLS = 31
+    STRATEGY_DLS = 29
     """The trajectory flies the direct strategy."""
+    INPUT_OK = 30
+    """Every float observation except ``cable_age_s`` is finite."""
+    HELD_Y_ZONE = 31
+    """In GATE, GATE_Y_ZONE has held continuously for gate.hold_s (likewise below)."""
+    HELD_H_ZONE = 32
+    HELD_Y_RATE = 33
+    HELD_H_RATE = 34
+    HELD_ALONG_RATE = 35
+    HELD_ROLL = 36
+    HELD_ROLL_RATE = 37
+    HELD_YAW_ERR = 38
+    HELD_YAW_RATE = 39
 
 
-NUMERIC_CONDS = tuple(c for c in Cond if c < Cond.CABLE_VALID)
-"""Conditions computed as ``|value − centre| <= half``."""
-BOOL_CONDS = tuple(c for c in Cond if c >= Cond.CABLE_VALID)
-"""Boolean conditions, in matrix-row order."""
+WINDOW_CONDS = tuple(c for c in Cond if c < Cond.INPUT_OK)
+"""Conditions computed as ``|value − centre| <= half``, in matrix order."""
+GATE_CONDS = tuple(c for c in Cond if c <= Cond.GATE_YAW_RATE)
+"""The gate checks (same order as :class:`~companion.control.phases.GateCheck`)."""
+HELD_CONDS = tuple(c for c in Cond if c >= Cond.HELD_Y_ZONE)
+"""The gate timers (same order)."""
+N_PHASE_ROWS = len(Phase) + 1
+"""The condition matrix starts with a one-hot block of the current phase (the last row:
+an out-of-range code); Cond c is matrix row ``N_PHASE_ROWS + c``."""
 
 
 class Lit(NamedTuple):
@@ -172,7 +189,7 @@ TRANSITIONS: tuple[Transition, ...] = (
     _row(ACTIVE, (no(C.ATTEMPT_TIME_OK),), P.ABORT, Reason.ATTEMPT_TIMEOUT),
     # --- progress ------------------------------------------------------------------------
     _row(P.ALIGN, (C.GATE_Y_ZONE, C.GATE_H_ZONE), P.GATE, Reason.ZONE_REACHED),
-    _row(P.GATE, (C.GATE_HELD,), P.DESCEND, Reason.GATE_PASSED),
+    _row(P.GATE, HELD_CONDS, P.DESCEND, Reason.GATE_PASSED),
     _row(P.GATE, (no(C.GATE_Y_ZONE),), P.ALIGN, Reason.ZONE_LEFT),
     _row(P.GATE, (no(C.GATE_H_ZONE),), P.ALIGN, Reason.ZONE_LEFT),
     _row(P.TOUCHDOWN, (no(C.TOUCHDOWN_PENDING),), P.LANDED, Reason.TOUCHDOWN_COMPLETE),
@@ -192,43 +209,37 @@ class CompiledTable(NamedTuple):
     """The table as arrays (R rows = table rows, one stay row per phase, one invalid row).
 
     Attributes:
-        coef: (R, K) float, R × (literal coefficient): +R for "must be false", −R for
-            "must be true", 0 for "don't care".
-        base: (R, n_phases + 1) float, R × (number of "must be true" literals, + K + 1 if
-            the phase (column; the last is any out-of-range code) is not a source) + r.
+        coef: (R, N_PHASE_ROWS + K) float; ``coef @ matrix`` is ``R · unmet + r`` per row.
         target: (R,) uint8 next phase.
         reason: (R,) uint8 reason code.
     """
 
     coef: np.ndarray
-    base: np.ndarray
     target: np.ndarray
     reason: np.ndarray
 
 
 def compile_table(rows: tuple[Transition, ...] = TRANSITIONS) -> CompiledTable:
     """Arrays for ``step`` (see the module docstring for the arithmetic)."""
-    n_ph, n_c = len(Phase), len(Cond)
+    n_ph = N_PHASE_ROWS
     all_rows = [*rows, *(Transition(frozenset({p}), (), p, Reason.NONE) for p in Phase)]
     n_r = len(all_rows) + 1
-    coef = np.zeros((n_r, n_c))
-    base = np.full((n_r, n_ph + 1), float(n_c + 1))
+    coef = np.zeros((n_r, n_ph + len(Cond)))
     for j, r in enumerate(all_rows):
         n_true = 0
         for lit in r.when:
-            coef[j, lit.cond] = -1.0 if lit.value else 1.0
+            coef[j, n_ph + lit.cond] = -n_r if lit.value else n_r
             n_true += lit.value
-        base[j] = n_true + np.where([p in r.sources for p in Phase] + [False], 0.0, n_c + 1)
-    base[-1] = n_c + 1
-    base[-1, -1] = 0.0                                     # out-of-range phase → ABORT
-    coef *= n_r
-    base = base * n_r + np.arange(n_r)[:, None]
+        in_src = np.array([p in r.sources for p in Phase] + [False])
+        coef[j, :n_ph] = n_r * (n_true + np.where(in_src, 0.0, 1.0)) + j
+    coef[-1, :n_ph] = n_r + n_r - 1                 # invalid row: only for the invalid code
+    coef[-1, n_ph - 1] = n_r - 1
     target = np.array([int(r.target) for r in all_rows] + [int(P.ABORT)], dtype=np.uint8)
     reason = np.array([int(r.reason) for r in all_rows] + [int(Reason.INVALID_STATE)],
                       dtype=np.uint8)
-    for a in (coef, base, target, reason):
+    for a in (coef, target, reason):
         a.setflags(write=False)
-    return CompiledTable(coef, base, target, reason)
+    return CompiledTable(coef, target, reason)
 
 
 def table_markdown(rows: tuple[Transition, ...] = TRANSITIONS) -> str:

@@ -428,8 +428,8 @@ class Autopilot:
                 return pilot
         mode = self._yaw_mode
         if mode is _YawMode.RATE:
-            assert self.target is not None and self.target.yaw_rate_rad_s is not None
-            return self.target.yaw_rate_rad_s
+            rate = self.target.yaw_rate_rad_s if self.target is not None else None
+            return 0.0 if rate is None else rate
         if mode is _YawMode.DEFAULT and vel_ned is not None and self.p["WP_YAW_BEHAVIOR"]:
             if math.hypot(vel_ned[0], vel_ned[1]) > 0.05 * self.p["WPNAV_SPEED"] / 100.0:
                 return self._yaw_towards(snap, math.atan2(vel_ned[1], vel_ned[0]))
@@ -439,9 +439,8 @@ class Autopilot:
         return 0.0
 
     def _yaw_towards(self, snap: VehicleSnapshot, yaw_target: float) -> float:
-        slew = math.radians(self.p["ATC_SLEW_YAW"] / 100.0) if "ATC_SLEW_YAW" in self.p \
-            else math.radians(60.0)
-        gain = self.p["ATC_ANG_YAW_P"] if "ATC_ANG_YAW_P" in self.p else 4.5
+        slew = math.radians(self.p.get("ATC_SLEW_YAW", 6000.0) / 100.0)
+        gain = self.p.get("ATC_ANG_YAW_P", 4.5)
         err = _wrap(yaw_target - snap.yaw_rad)
         return min(max(gain * err, -slew), slew)
 

@@ -115,6 +115,10 @@ class ParamStore:
     def __getitem__(self, name: str) -> float:
         return self._values[name]
 
+    def get(self, name: str, default: float) -> float:
+        """The value of ``name``, or ``default`` if there is no such parameter."""
+        return self._values.get(name, default)
+
     @property
     def names(self) -> tuple[str, ...]:
         """Parameter names in index order."""

@@ -70,7 +70,7 @@ def manual_control_pwm(value: int, offset: int, scaler: int, lo: float, hi: floa
     if value == 0:
         return 0
     v = -value if reversed_ else value
-    return int(round(lo + (hi - lo) * (v + offset) / scaler))
+    return round(lo + (hi - lo) * (v + offset) / scaler)
 
 
 class RcInput:

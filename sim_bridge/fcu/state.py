@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-__all__ = ["DemandKind", "FlightDemand", "VehicleSnapshot", "Vec3"]
+__all__ = ["DemandKind", "FlightDemand", "Vec3", "VehicleSnapshot"]
 
 Vec3 = tuple[float, float, float]
 

@@ -70,7 +70,7 @@ class Codec:
         """Parse ``data``; return the valid messages, counting everything dropped."""
         try:
             parsed = self.mav.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - a parser bug must not take the link down
+        except Exception:  # a parser bug must not take the link down
             self.counters["rx_parser_error"] += 1
             seq = self.mav.seq
             self.mav = self._new_parser()

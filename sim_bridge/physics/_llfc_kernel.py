@@ -258,8 +258,8 @@ def _u_controller_t(P, s, pd, vd, accel_z, dt, reset):
     s[col.ACCEL_TARGET_U] = atu
     az_meas = -s[col.ACCEL_FILT_D]
     imax = max(P.psc_accz_imax, P.mot_thst_hover)
-    thr = pid_update(s, col.ACCZ_TARGET, col.ACCZ_ERROR, col.ACCZ_DERIV, col.ACCZ_INTEG, atu, az_meas,
-                     0.1 * P.psc_accz_p, 0.1 * P.psc_accz_i, 0.1 * P.psc_accz_d, 0.0, imax,
+    thr = pid_update(s, col.ACCZ_TARGET, col.ACCZ_ERROR, col.ACCZ_DERIV, col.ACCZ_INTEG, atu,
+                     az_meas, 0.1 * P.psc_accz_p, 0.1 * P.psc_accz_i, 0.1 * P.psc_accz_d, 0.0, imax,
                      P.psc_accz_fltt_hz, P.psc_accz_flte_hz, P.psc_accz_fltd_hz, dt,
                      lower or upper, reset)
     s[col.LIMIT_U] = 1.0 if upper else (-1.0 if lower else 0.0)
@@ -270,7 +270,8 @@ def _u_controller_t(P, s, pd, vd, accel_z, dt, reset):
 def _attitude_t(P, s, atn, ate, yaw_rate_cmd, qw, qx, qy, qz, gz, dt):
     """input_thrust_vector_rate_heading + attitude_controller_run_quat.
     Returns the body-rate target (rad/s, FRD)."""
-    tw, tx, ty, tz = s[col.ATT_TARGET_W], s[col.ATT_TARGET_X], s[col.ATT_TARGET_Y], s[col.ATT_TARGET_Z]
+    tw, tx = s[col.ATT_TARGET_W], s[col.ATT_TARGET_X]
+    ty, tz = s[col.ATT_TARGET_Y], s[col.ATT_TARGET_Z]
     dw, dx, dy, dz = attitude_from_thrust_vector_t(atn, ate, -_G, 0.0)
     ex, ey, _ez, _cw, _cx, _cy, _cz, _ta, _te = thrust_vector_rotation_angles_t(
         dw, dx, dy, dz, tw, tx, ty, tz)
@@ -428,19 +429,19 @@ def llfc_step_t(P, s, mode, vn_cmd, ve_cmd, vd_cmd, yaw_rate_cmd, pn_cmd, pe_cmd
     rx, ry, rz = _attitude_t(P, s, atn, ate, yaw_rate_cmd if mode <= MODE_POSITION else 0.0,
                              qw, qx, qy, qz, gz, dt)
 
-    roll = pid_update(s, col.RATE_ROLL, col.RATE_ROLL + 1, col.RATE_ROLL + 2, col.RATE_ROLL + 3, rx, gx,
-                      P.atc_rat_rll_p, P.atc_rat_rll_i, P.atc_rat_rll_d, P.atc_rat_rll_ff,
-                      P.atc_rat_rll_imax, P.atc_rat_rll_fltt_hz, P.atc_rat_rll_flte_hz,
-                      P.atc_rat_rll_fltd_hz, dt, s[col.LIMIT_ROLL] != 0.0, reset_rate)
-    pitch = pid_update(s, col.RATE_PITCH, col.RATE_PITCH + 1, col.RATE_PITCH + 2, col.RATE_PITCH + 3,
-                       ry, gy, P.atc_rat_pit_p, P.atc_rat_pit_i, P.atc_rat_pit_d,
-                       P.atc_rat_pit_ff, P.atc_rat_pit_imax, P.atc_rat_pit_fltt_hz,
-                       P.atc_rat_pit_flte_hz, P.atc_rat_pit_fltd_hz, dt,
+    r0, p0, y0 = col.RATE_ROLL, col.RATE_PITCH, col.RATE_YAW
+    roll = pid_update(s, r0, r0 + 1, r0 + 2, r0 + 3, rx, gx, P.atc_rat_rll_p, P.atc_rat_rll_i,
+                      P.atc_rat_rll_d, P.atc_rat_rll_ff, P.atc_rat_rll_imax,
+                      P.atc_rat_rll_fltt_hz, P.atc_rat_rll_flte_hz, P.atc_rat_rll_fltd_hz, dt,
+                      s[col.LIMIT_ROLL] != 0.0, reset_rate)
+    pitch = pid_update(s, p0, p0 + 1, p0 + 2, p0 + 3, ry, gy, P.atc_rat_pit_p, P.atc_rat_pit_i,
+                       P.atc_rat_pit_d, P.atc_rat_pit_ff, P.atc_rat_pit_imax,
+                       P.atc_rat_pit_fltt_hz, P.atc_rat_pit_flte_hz, P.atc_rat_pit_fltd_hz, dt,
                        s[col.LIMIT_PITCH] != 0.0, reset_rate)
-    yaw = pid_update(s, col.RATE_YAW, col.RATE_YAW + 1, col.RATE_YAW + 2, col.RATE_YAW + 3, rz, gz,
-                     P.atc_rat_yaw_p, P.atc_rat_yaw_i, P.atc_rat_yaw_d, P.atc_rat_yaw_ff,
-                     P.atc_rat_yaw_imax, P.atc_rat_yaw_fltt_hz, P.atc_rat_yaw_flte_hz,
-                     P.atc_rat_yaw_fltd_hz, dt, s[col.LIMIT_YAW] != 0.0, reset_rate)
+    yaw = pid_update(s, y0, y0 + 1, y0 + 2, y0 + 3, rz, gz, P.atc_rat_yaw_p, P.atc_rat_yaw_i,
+                     P.atc_rat_yaw_d, P.atc_rat_yaw_ff, P.atc_rat_yaw_imax,
+                     P.atc_rat_yaw_fltt_hz, P.atc_rat_yaw_flte_hz, P.atc_rat_yaw_fltd_hz, dt,
+                     s[col.LIMIT_YAW] != 0.0, reset_rate)
 
     l_roll, l_pitch, l_yaw, l_low, l_up, collective = mix_t(
         roll, pitch, yaw, s[col.THROTTLE_FILT], avg_max, P.mot_yaw_headroom, out_pwm)

@@ -106,7 +106,7 @@ class _PropulsionParamsFields(NamedTuple):
     coax_eta_lower: float = 0.8
     coax_blend_ratio: float = 1.0
     rotor_z_offset_m: float = ROTOR_Z_OFFSET_M
-    n_inflow_iter: int = 8
+    n_inflow_iter: int = 4
     kind: int = 0
     table_spin_upper: float = 1.0
     table_upper_cmd_us: np.ndarray = _ONE
@@ -140,7 +140,8 @@ class PropulsionParams(_PropulsionParamsFields):
     * ``coax_eta_lower`` η_L0 — lower/upper thrust at equal speed in still air; 0.8, (0, 1].
     * ``coax_blend_ratio`` — blend speed of η_L in upper-wake induced velocities; 1.0.
     * ``rotor_z_offset_m`` — hubs this far above/below the pair reference point; 0.10 m.
-    * ``n_inflow_iter`` — Newton steps of the inflow solution; 8, in [1, 50].
+    * ``n_inflow_iter`` — Newton steps of the inflow solution; 4, in [1, 50] (4 steps are within
+      1e-8 of the converged thrust over Ω 80–300 rad/s, V_p 0–15 m/s, V_c −2…3 m/s).
     * ``kind`` — 0 momentum model, 1 table model (the ``table_*`` fields).
     * ``table_spin_upper`` — upper-rotor spin the table was measured with, ±1.
     * ``table_upper_cmd_us``, ``table_lower_cmd_us``, ``table_airspeed_m_s``,

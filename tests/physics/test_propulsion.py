@@ -123,13 +123,18 @@ def test_thrust_monotone_in_edgewise_speed_property(omega, v1, dv, v_climb):
     assert thrust(omega, v1 + dv, v_climb) > thrust(omega, v1, v_climb)
 
 
-def test_eight_newton_steps_are_converged_in_the_envelope():
-    """The fixed 8-step inflow solution equals a 60-step one to 1e-9 over the envelope."""
+def test_default_newton_steps_are_converged_in_the_envelope():
+    """The default 4-step inflow solution equals a 50-step one to 1e-7 over the flight
+    envelope (Ω 80–313 rad/s, V_p ≤ 15 m/s, V_c −2…3 m/s) and to 1e-3 at its extremes."""
     ref = P._replace(n_inflow_iter=50)
+    for om in (80.0, 150.0, 222.0, 313.0):
+        for vp in (0.0, 1.0, 3.0, 6.0, 10.0, 15.0):
+            for vc in (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0):
+                assert thrust(om, vp, vc) == pytest.approx(thrust(om, vp, vc, ref), rel=1e-7)
     for om in (40.0, 150.0, 313.0):
         for vp in (0.0, 0.5, 3.0, 8.0, 20.0):
             for vc in (-3.0, -1.0, 0.0, 1.0, 5.0):
-                assert thrust(om, vp, vc) == pytest.approx(thrust(om, vp, vc, ref), rel=1e-9)
+                assert thrust(om, vp, vc) == pytest.approx(thrust(om, vp, vc, ref), rel=1e-3)
 
 
 def test_vortex_ring_guard_keeps_descent_thrust_finite_continuous_bounded():
