@@ -118,49 +118,74 @@ class LLFCParams(_LLFCFields):
     suffix says where a value is SI instead of ArduPilot's own unit).
 
     ``ARDUPILOT_PARAM_NAMES`` maps each ArduPilot name (and its unit scale) onto a field.
-    Defaults are tuned for the 20 kg coaxial X8 (PHYSICS.md 3.9 start points: Callisto and
-    the Mission Planner 30 in initial parameters; ArduPilot defaults where those are silent).
+    Defaults are tuned for the 20 kg coaxial X8 of DESIGN.md (inertia 3.52/3.31/3.84 kg·m²,
+    pairs at ±0.47 m, τ_motor 0.07 s), starting from PHYSICS.md 3.9 (Callisto, Mission
+    Planner 30 in) and checked in closed loop with ``sim_bridge.physics.vehicle``. Linear
+    design (roll, from the mixer and the plant: 21 rad/s² per unit roll output at hover):
+    rate loop crossover 10.6 rad/s, phase margin 75°, gain margin 23 dB; attitude loop
+    crossover 5.7 rad/s, PM 57°, GM 15 dB (still PM ≥ 44° for ±60 % plant gain or
+    τ_motor 0.1 s); velocity loop crossover 2.1 rad/s, PM 80°; position loop 1 rad/s, PM 60°.
 
     Attributes:
-        psc_posxy_p: PSC_POSXY_P, horizontal position gain, 1/s (ArduPilot 1.0).
-        psc_velxy_p, psc_velxy_i, psc_velxy_d, psc_velxy_ff: PSC_VELXY_* velocity PID, 1/s,
-            1/s², -, - (ArduPilot 2.0 / 1.0 / 0.5 / 0; lowered for the slower attitude loop).
-        psc_velxy_imax_m_s2: PSC_VELXY_IMAX, m/s² (1000 cm/s²).
-        psc_velxy_flte_hz, psc_velxy_fltd_hz: PSC_VELXY_FLTE/FLTD, Hz (5).
-        wpnav_speed_m_s, wpnav_accel_m_s2: WPNAV_SPEED / WPNAV_ACCEL, m/s, m/s² (10, 2.5):
-            shaper limits and position-correction limits.
-        psc_jerk_xy_m_s3: PSC_JERK_XY, m/s³ (5), further capped by the attitude limits.
-        angle_max_rad: ANGLE_MAX (= PSC_ANGLE_MAX), lean limit, rad (30°), in (0, 80°).
-        psc_posz_p: PSC_POSZ_P, 1/s. psc_velz_p/i/d: PSC_VELZ_*, psc_velz_imax_m_s2 (10),
-            psc_velz_flte_hz/fltd_hz (5 Hz).
-        psc_accz_p, psc_accz_i, psc_accz_d: PSC_ACCZ_* in ArduPilot's unit (0.001 throttle
-            per cm/s², i.e. 0.1 throttle per m/s² per unit gain); Mission Planner advises
-            P = MOT_THST_HOVER, I = 2 P.
-        psc_accz_imax: PSC_ACCZ_IMAX as a throttle fraction (800 → 0.8), raised to
+        psc_posxy_p: PSC_POSXY_P, 1/s — 1.0 (ArduPilot).
+        psc_velxy_p, psc_velxy_i, psc_velxy_d, psc_velxy_ff: PSC_VELXY_P/I/D/FF (1/s, 1/s²,
+            -, 1/s) — ArduPilot's 2.0 / 1.0 / 0.5 / 0: with the attitude loop below they give
+            the margins above, so nothing had to be detuned.
+        psc_velxy_imax_m_s2: PSC_VELXY_IMAX, m/s² — 10 (1000 cm/s²).
+        psc_velxy_flte_hz, psc_velxy_fltd_hz: PSC_VELXY_FLTE/FLTD, Hz — 5 / 5.
+        wpnav_speed_m_s, wpnav_accel_m_s2: WPNAV_SPEED / WPNAV_ACCEL — 10 m/s, 2.5 m/s²: the
+            shaper's limits in GUIDED and the position-correction limits.
+        psc_jerk_xy_m_s3: PSC_JERK_XY — 5 m/s³; further capped by 0.5·sqrt(accel·snap) with
+            snap = ATC_ACCEL_R/P_MAX·g (5.2 m/s³ with the defaults) and ATC_RATE_R/P_MAX·g.
+        angle_max_rad: ANGLE_MAX (= PSC_ANGLE_MAX) — 30°, in (0, 80°); limits the commanded
+            lean (the horizontal acceleration target is length-limited to g·tan).
+        psc_posz_p, psc_velz_p: PSC_POSZ_P, PSC_VELZ_P, 1/s — 1.0 / 5.0 (ArduPilot; the
+            Callisto 0.5 / 2.5 halves the altitude stiffness in gusts for nothing).
+        psc_velz_i, psc_velz_d, psc_velz_imax_m_s2, psc_velz_flte_hz, psc_velz_fltd_hz:
+            PSC_VELZ_I/D/IMAX/FLTE/FLTD — 0 / 0 / 10 m/s² / 5 Hz / 5 Hz.
+        psc_accz_p, psc_accz_i, psc_accz_d: PSC_ACCZ_P/I/D in ArduPilot's unit (0.001
+            throttle per cm/s², i.e. 0.1 throttle per m/s² per unit gain) — 0.5 / 1.0 / 0:
+            ArduPilot's defaults, which are also Mission Planner's rule P = MOT_THST_HOVER,
+            I = 2 P for this vehicle's hover throttle (≈ 0.48).
+        psc_accz_imax: PSC_ACCZ_IMAX as a throttle fraction (800 → 0.8); raised to
             mot_thst_hover at run time as ArduPilot does.
-        psc_accz_fltt_hz, psc_accz_flte_hz, psc_accz_fltd_hz: PSC_ACCZ filters, Hz.
-        wpnav_speed_up_m_s, wpnav_speed_dn_m_s, wpnav_accel_z_m_s2: WPNAV_SPEED_UP/DN (2.5,
-            1.5 m/s), WPNAV_ACCEL_Z (1 m/s²). psc_jerk_z_m_s3: PSC_JERK_Z (5 m/s³).
-        land_speed_m_s: LAND_SPEED, final descent speed, m/s (0.5).
+        psc_accz_fltt_hz, psc_accz_flte_hz, psc_accz_fltd_hz: PSC_ACCZ_FLTT/FLTE/FLTD, Hz —
+            0 / 10 / 0 (Mission Planner's 10 Hz for 30 in props).
+        wpnav_speed_up_m_s, wpnav_speed_dn_m_s, wpnav_accel_z_m_s2: WPNAV_SPEED_UP/DN,
+            WPNAV_ACCEL_Z — 2.5 m/s, 1.5 m/s, 1 m/s². psc_jerk_z_m_s3: PSC_JERK_Z — 5 m/s³.
+        land_speed_m_s: LAND_SPEED — 0.5 m/s.
         throttle_cutoff_hz: POSCONTROL_THROTTLE_CUTOFF_FREQ_HZ, the motors' collective
-            filter, Hz (2; a compile-time constant in ArduPilot).
-        atc_input_tc_s: ATC_INPUT_TC, s. atc_ang_rll_p/pit_p/yaw_p: ATC_ANG_*_P, 1/s.
-        atc_accel_r/p/y_max_rad_s2: ATC_ACCEL_R/P/Y_MAX, rad/s² (> 0).
-        atc_rate_r/p/y_max_rad_s: ATC_RATE_R/P/Y_MAX, rad/s (0 = no limit).
-        atc_slew_yaw_rad_s: ATC_SLEW_YAW, rad/s (Callisto 30°/s).
-        atc_ang_lim_tc_s: ATC_ANG_LIM_TC, s (1). thr_mix_max: ATC_THR_MIX_MAX (0.5).
-        atc_rat_{rll,pit,yaw}_{p,i,d,ff,imax}: ATC_RAT_*_P/I/D/FF/IMAX (normalised output
-            per rad/s). atc_rat_*_fltt_hz / flte_hz / fltd_hz: target, error and
-            derivative filters, Hz (0 = off).
-        ins_gyro_filter_hz, ins_accel_filter_hz: INS_GYRO_FILTER (20), INS_ACCEL_FILTER
-            (10, Mission Planner for 30 in props), Hz.
-        mot_thst_expo: MOT_THST_EXPO in [−1, 1] (0.65 = the plant's, CONTRACT.md).
-        mot_spin_arm, mot_spin_min, mot_spin_max: MOT_SPIN_* (0.10, 0.15, 0.95), fractions
-            of the PWM range; spin_arm <= spin_min < spin_max <= 1.
-        mot_pwm_min_us, mot_pwm_max_us: MOT_PWM_MIN/MAX, µs (1200 / 1700, DESIGN.md).
-        mot_thst_hover: MOT_THST_HOVER, hover throttle in (0, 1); the vehicle sets it from
-            its trim (``hover_throttle_from_pwm``).
-        mot_yaw_headroom: MOT_YAW_HEADROOM as a fraction (200 → 0.2), in [0, 0.5].
+            filter — 2 Hz (a compile-time constant in ArduPilot; no MAVLink name).
+        atc_input_tc_s: ATC_INPUT_TC — 0.2 s (between ArduPilot's 0.15 and Callisto's 0.25:
+            0.15 made the velocity step slower, 0.3 overshoots 6 %).
+        atc_ang_rll_p, atc_ang_pit_p, atc_ang_yaw_p: ATC_ANG_*_P, 1/s — 6 / 6 / 4.5 (Callisto
+            7 leaves PM 27° with the motor lag; ArduPilot's yaw 4.5).
+        atc_accel_r_max_rad_s2, atc_accel_p_max_rad_s2, atc_accel_y_max_rad_s2:
+            ATC_ACCEL_R/P/Y_MAX — 250 / 250 / 60 °/s² (between Mission Planner's 218 and
+            Callisto's 300; yaw as Callisto); must be > 0.
+        atc_rate_r_max_rad_s, atc_rate_p_max_rad_s, atc_rate_y_max_rad_s: ATC_RATE_*_MAX —
+            0 (no limit).
+        atc_slew_yaw_rad_s: ATC_SLEW_YAW — 30 °/s (Callisto), caps the yaw-rate command.
+        atc_ang_lim_tc_s: ATC_ANG_LIM_TC — 1 s. thr_mix_max: ATC_THR_MIX_MAX — 0.5.
+        atc_rat_rll_*/atc_rat_pit_* (p, i, d, ff, imax, fltt_hz, flte_hz, fltd_hz):
+            ATC_RAT_RLL/PIT_* — 0.5, 0.25, 0.03, 0, 0.5, 10 Hz, 0, 10 Hz. P above Callisto's
+            0.455 and a D eight times larger buy the phase the 0.07 s motor lag takes; I = P/2
+            (I = P overshoots 25 % after a rate disturbance, 16 % here).
+        atc_rat_yaw_* (same fields): ATC_RAT_YAW_* — 1.0, 0.1, 0, 0, 0.5, 10 Hz, 2.5 Hz, 0.
+            Large for ArduPilot because the coaxial yaw authority is weak (1.5 rad/s² per
+            unit output, sustained; the rotor spin-up reaction adds a lead); a 0.3 rad/s
+            step reaches 90 % in 0.4 s with 6 % overshoot.
+        ins_gyro_filter_hz, ins_accel_filter_hz: INS_GYRO_FILTER / INS_ACCEL_FILTER — 20 / 10
+            Hz (Mission Planner for 30 in props); applied here to the gyro and acceleration
+            the vehicle passes.
+        mot_thst_expo: MOT_THST_EXPO in [−1, 1] — 0.65, the plant's (CONTRACT.md).
+        mot_spin_arm, mot_spin_min, mot_spin_max: MOT_SPIN_ARM/MIN/MAX — 0.10 / 0.15 / 0.95
+            (ArduPilot) as fractions of the PWM range; spin_arm <= spin_min < spin_max <= 1.
+            (With 0 / 1 the linearisation is the plant's exact inverse.)
+        mot_pwm_min_us, mot_pwm_max_us: MOT_PWM_MIN/MAX — 1200 / 1700 µs (DESIGN.md).
+        mot_thst_hover: MOT_THST_HOVER in (0, 1) — 0.35 (ArduPilot); ``SimParams`` replaces
+            it by the plant's trim (``hover_throttle_from_pwm``), as MOT_HOVER_LEARN would.
+        mot_yaw_headroom: MOT_YAW_HEADROOM as a fraction (200 → 0.2) — 0.2, in [0, 0.5].
     """
 
     __slots__ = ()

@@ -78,6 +78,28 @@ a non-finite command used by the mode, dt <= 0 or an unknown mode write NaN to
 
 Flags (returned bit set): 1 roll, 2 pitch, 4 yaw saturated, 8 throttle lower, 16 throttle
 upper limit, 32 horizontal acceleration lean-limited, 64 bad input.
+
+Deviations from ArduPilot (4.5-era code; PHYSICS.md 3.10 lists what may be simplified):
+
+* no EKF: the measured state is whatever the vehicle passes; INS_GYRO_FILTER and
+  INS_ACCEL_FILTER are applied here; no notch filters, no vibration compensation, EKF
+  gain scalers 1; GUIDED intake and GUID_TIMEOUT belong to the shell;
+* POSITION is GUIDED's PosVelAccel sub-mode (``input_pos_vel_accel``), not the S-curve
+  waypoint navigation GUIDED uses for a position-only target;
+* HOLD is LOITER/BRAKE with centred sticks as ``input_vel_accel(0)`` from the captured state
+  at WPNAV_ACCEL and PSC_JERK_XY (BRAKE's 7.5 m/s² and LOITER's own brake parameters are
+  not emulated); LAND is only the final descent at LAND_SPEED (no LAND_ALT_LOW fast
+  phase, no land detector, ATC_THR_MIX stays at its in-flight value);
+* spool states are reduced to DISARMED / SPIN_ARMED / flying; entering a flying mode from
+  the ground zeroes the integrators and raises the collective from 0 through the 2 Hz
+  filter (ArduPilot's takeoff code manages the integrator differently);
+* no MOT_HOVER_LEARN (the vehicle sets MOT_THST_HOVER), battery compensation, MOT_SLEW,
+  motor-loss boost, throttle gain boost, rate slew limiters (SMAX) or rate time constants;
+  PWM is not rounded to whole µs; angle boost uses this tick's measured tilt;
+* yaw is always rate-commanded (``input_thrust_vector_rate_heading``); HOLD and LAND
+  command 0, which holds the target heading;
+* ``shape_pos_vel_accel`` is the 4.5 form, without master's ``sqrt_controller_accel``
+  closing-rate term (a ~1 cm overshoot on a 10 m move).
 """
 
 from __future__ import annotations
