@@ -14,7 +14,8 @@ from typing import Any
 
 import numba
 
-_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
+_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy",
+                            "fastmath": {"nsz", "arcp", "contract", "afn", "reassoc"}}
 
 
 def jit(func: Callable[..., Any]) -> Callable[..., Any]:
