@@ -14,8 +14,7 @@ from typing import Any
 
 import numba
 
-_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy",
-                            "fastmath": {"nsz", "arcp", "contract", "afn", "reassoc"}}
+_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 def jit(func: Callable[..., Any]) -> Callable[..., Any]:
