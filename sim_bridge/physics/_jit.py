@@ -14,6 +14,9 @@ from typing import Any
 
 import numba
 
+# NB: numba's on-disk cache is keyed on each kernel's own source file, not on these options:
+# after changing them, delete the cached *.nbi/*.nbc files under __pycache__.
+# fastmath is deliberately off: its approximations broke sqrt(0) == 0 and NaN guards.
 _OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 

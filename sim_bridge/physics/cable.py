@@ -221,6 +221,8 @@ class _DroneGeometryFields(NamedTuple):
     legs_bottom_z_m: float = 0.55
     leg_thickness_m: float = 0.03
     legs_half_length_m: float = 0.30
+    latch_roll_stiffness_nm_rad: float = 400.0
+    latch_roll_damping_nms_rad: float = 75.0
 
 
 class DroneGeometry(_DroneGeometryFields):
@@ -240,6 +242,14 @@ class DroneGeometry(_DroneGeometryFields):
       exceed ``cage_half_width_m``. Default 0.03.
     * ``legs_half_length_m`` — half length a of the struts along body x; contact stations
       at x = −a, 0, +a, m, > 0. Default 0.30.
+    * ``latch_roll_stiffness_nm_rad`` — roll stiffness of the legs' latch once the drone
+      is seated (cable touching the top of the slot), N·m/rad, >= 0. Seated on a round
+      conductor with its CoM 0.2 m above it the drone is an inverted pendulum (m g h ≈
+      42 N·m/rad of destabilising stiffness): without a latch it can only stay up while the
+      flight controller holds attitude. Default 400 (net restoring ≈ 360 N·m/rad); 0 turns
+      the latch off.
+    * ``latch_roll_damping_nms_rad`` — its damping, N·m·s/rad, >= 0. Default 75 (ζ ≈ 1 with
+      the 3.52 kg·m² roll inertia).
     """
 
     __slots__ = ()
@@ -253,6 +263,10 @@ class DroneGeometry(_DroneGeometryFields):
         legs_bottom = _validate.finite("legs_bottom_z_m", self.legs_bottom_z_m)
         t = _validate.positive("leg_thickness_m", self.leg_thickness_m)
         a = _validate.positive("legs_half_length_m", self.legs_half_length_m)
+        k_latch = _validate.non_negative("latch_roll_stiffness_nm_rad",
+                                         self.latch_roll_stiffness_nm_rad)
+        c_latch = _validate.non_negative("latch_roll_damping_nms_rad",
+                                         self.latch_roll_damping_nms_rad)
         if not top < bottom:
             raise ParameterError(f"cage_top_z_m ({top}) must be above (<) cage_bottom_z_m "
                                  f"({bottom})")
@@ -262,7 +276,8 @@ class DroneGeometry(_DroneGeometryFields):
         if w + t > half_width:
             raise ParameterError(f"legs_zone_half_width_m + leg_thickness_m ({w + t}) must not "
                                  f"exceed cage_half_width_m ({half_width})")
-        return super().__new__(cls, half_width, top, bottom, w, legs_bottom, t, a)
+        return super().__new__(cls, half_width, top, bottom, w, legs_bottom, t, a, k_latch,
+                               c_latch)
 
     @classmethod
     def _make(cls, iterable: object) -> DroneGeometry:  # so that _replace validates too
@@ -383,6 +398,7 @@ def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
     zl = G.legs_bottom_z_m
     part = 0
     cond = -1
+    seated = False
     fx = fy = fz = mx = my = mz = 0.0
     for j in range(C.conductor_offsets_m.shape[0]):
         for k in range(N_CONTACT_STATIONS):
@@ -404,6 +420,8 @@ def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
                     continue
                 if code != 1:
                     code = max(code, 3 if box == 0 else 2)
+                elif box == 0:
+                    seated = True  # the cable, inside the slot, presses on its top
                 # material velocity of the contact point (xk, cy, cz)
                 ux = vbx + (q * cz - r * cy)
                 uy = vby + (r * xk - p * cz)
@@ -431,6 +449,11 @@ def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
             if code > part:
                 part = code
                 cond = j
+    if seated and part == 1:
+        # the legs' latch: roll about body x (≈ the conductor) back to upright
+        gy, gz = rotate_inv_t(qw, qx, qy, qz, 0.0, 0.0, 1.0)[1:]
+        roll = math.atan2(gy, gz)
+        mx -= G.latch_roll_stiffness_nm_rad * roll + G.latch_roll_damping_nms_rad * p
     return part, cond, fx, fy, fz, mx, my, mz
 
 

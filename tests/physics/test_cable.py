@@ -349,16 +349,17 @@ def test_point_mass_dropped_into_the_slot_comes_to_rest_seated():
 
 
 ROLL_KP, ROLL_KD = 300.0, 60.0  # N·m/rad, N·m·s/rad: a roll hold standing in for the LLFC
+G_NO_LATCH = G._replace(latch_roll_stiffness_nm_rad=0.0, latch_roll_damping_nms_rad=0.0)
 
 
-def _rigid_body_run(p, v, q, w, seconds, hold_roll=True):
+def _rigid_body_run(p, v, q, w, seconds, hold_roll=True, geom=G_NO_LATCH):
     """Integrate the 6-DOF body on the cable at dt = 1/400 s: gravity + contact wrench held
     over the step + an optional roll hold (motors otherwise idle). Returns per step
     (part, y_b, z_b, yaw_b, roll, pitch, yaw, |v|, |ω|) and the final (p, v, q, ω)."""
     q = tuple(q)
     out = []
     for _ in range(int(seconds / DT)):
-        part, _, fx, fy, fz, mx, my, mz = contact_t(C, G, *p, *q, *v, *w)
+        part, _, fx, fy, fz, mx, my, mz = contact_t(C, geom, *p, *q, *v, *w)
         if hold_roll:
             mx -= ROLL_KP * to_euler_t(*q)[0] + ROLL_KD * w[0]
         a = np.array(rotate_t(*q, fx, fy, fz)) / MASS_KG + [0.0, 0.0, GRAVITY_M_S2]
@@ -396,7 +397,7 @@ def test_rigid_body_lands_sideways_hits_a_strut_and_rests_seated():
     assert final[8] < 1e-3
     assert abs(final[5]) < 1e-3
     assert abs(final[3]) < 0.06
-    _, _, fx, fy, fz, mx, _my, _mz = contact_t(C, G, *p, *q, *v, *w)
+    _, _, fx, fy, fz, mx, _my, _mz = contact_t(C, G_NO_LATCH, *p, *q, *v, *w)
     f_ned = np.array(rotate_t(*q, fx, fy, fz))
     np.testing.assert_allclose(f_ned, [0.0, 0.0, -MASS_KG * GRAVITY_M_S2], atol=0.5)
     roll = final[4]
@@ -404,15 +405,29 @@ def test_rigid_body_lands_sideways_hits_a_strut_and_rests_seated():
     assert mx == pytest.approx(ROLL_KP * roll, rel=0.01)
 
 
-def test_unheld_seated_drone_is_pitch_stable_but_tips_in_roll():
-    """Disarmed on the cable: the line contact restores pitch, but with the CoM above the
-    conductor a small roll grows (an inverted pendulum about the cable)."""
+def test_unheld_seated_drone_without_latch_is_pitch_stable_but_tips_in_roll():
+    """Disarmed on the cable with the latch off: the line contact restores pitch, but with
+    the CoM above the conductor a small roll grows (an inverted pendulum about the cable)."""
     p = np.array([0.0, 0.0, -H - SEAT_Z + 0.0049])
     traj, _ = _rigid_body_run(p, np.zeros(3), from_euler_t(0.01, 0.02, 0.0), np.zeros(3),
                               seconds=2.5, hold_roll=False)
     roll, pitch = traj[:, 4], traj[:, 5]
     assert np.max(np.abs(pitch[-200:])) < 0.005
     assert abs(roll[-1]) > 0.3
+
+
+def test_seated_drone_with_latch_rests_upright_disarmed():
+    """With the legs' latch (default geometry) a disarmed drone seated on the cable with a
+    small roll rights itself and stays at rest in the slot: it rests on the cable."""
+    p = np.array([0.0, 0.0, -H - SEAT_Z + 0.0049])
+    traj, (_, v, _, w) = _rigid_body_run(p, np.zeros(3), from_euler_t(0.05, 0.02, 0.0),
+                                         np.zeros(3), seconds=4.0, hold_roll=False, geom=G)
+    part, roll, pitch = traj[:, 0], traj[:, 4], traj[:, 5]
+    assert set(part[-400:].tolist()) == {ContactPart.LEGS_ZONE}
+    assert np.max(np.abs(roll[-200:])) < 0.01
+    assert np.max(np.abs(pitch[-200:])) < 0.005
+    assert np.linalg.norm(v) < 1e-3
+    assert np.linalg.norm(w) < 1e-3
 
 
 # ---- parameters -------------------------------------------------------------------------------
