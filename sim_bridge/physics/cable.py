@@ -96,7 +96,6 @@ import math
 from enum import IntEnum
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from sim_bridge.physics import _validate
@@ -460,8 +459,8 @@ def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
 # ---- batch drivers ------------------------------------------------------------------------
 
 
-def _poses_driver(C, pos, quat, out):
-    for i in numba.prange(pos.shape[0]):
+def _poses_driver(lo, hi, C, pos, quat, out):
+    for i in range(lo, hi):
         half = 0.5 * C.span_length_m
         for j in range(C.conductor_offsets_m.shape[0]):
             y, z, yaw, s = cable_in_body_t(C, j, pos[i, 0], pos[i, 1], pos[i, 2],
@@ -476,8 +475,8 @@ def _poses_driver(C, pos, quat, out):
 _poses_serial, _poses_parallel = batch_drivers(_poses_driver)
 
 
-def _contact_driver(C, G, pos, quat, vel, rate, part, cond, wrench):
-    for i in numba.prange(pos.shape[0]):
+def _contact_driver(lo, hi, C, G, pos, quat, vel, rate, part, cond, wrench):
+    for i in range(lo, hi):
         part[i], cond[i], fx, fy, fz, mx, my, mz = contact_t(
             C, G, pos[i, 0], pos[i, 1], pos[i, 2], quat[i, 0], quat[i, 1], quat[i, 2],
             quat[i, 3], vel[i, 0], vel[i, 1], vel[i, 2], rate[i, 0], rate[i, 1], rate[i, 2])
@@ -515,7 +514,7 @@ def conductor_poses_body(cable: CableParams, pos_ned_m: np.ndarray, q_ned_frd: n
                          "attitudes")
     out = np.empty((pos.shape[0], cable.conductor_offsets_m.shape[0], 3))
     use_parallel = pos.shape[0] >= PARALLEL_MIN_BATCH if parallel is None else parallel
-    (_poses_parallel if use_parallel else _poses_serial)(cable, pos, quat, out)
+    (_poses_parallel if use_parallel else _poses_serial)(pos.shape[0], cable, pos, quat, out)
     return out
 
 
@@ -536,5 +535,5 @@ def contact_batch(cable: CableParams, geometry: DroneGeometry, pos_ned_m: np.nda
     wrench = np.empty((n, 6))
     use_parallel = n >= PARALLEL_MIN_BATCH if parallel is None else parallel
     (_contact_parallel if use_parallel else _contact_serial)(
-        cable, geometry, pos, quat, vel, rate, part, cond, wrench)
+        n, cable, geometry, pos, quat, vel, rate, part, cond, wrench)
     return part, cond, wrench

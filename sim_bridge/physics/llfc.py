@@ -108,7 +108,6 @@ import math
 from enum import IntEnum
 from typing import Any
 
-import numba
 import numpy as np
 
 from sim_bridge.physics import _llfc_layout
@@ -216,10 +215,9 @@ def llfc_initial_state(params: LLFCParams, pos_ned_m: np.ndarray, yaw_rad: np.nd
     return s
 
 
-def _llfc_batch(P, s, mode, vel_cmd, yaw_rate_cmd, pos_cmd, pos, vel, q, gyro, accel,
-                dt_s, out_pwm, out_diag):
-    n = s.shape[0]
-    for i in numba.prange(n):
+def _llfc_batch(lo, hi, P, s, mode, vel_cmd, yaw_rate_cmd, pos_cmd, pos, vel, q, gyro,
+                accel, dt_s, out_pwm, out_diag):
+    for i in range(lo, hi):
         r_t, p_t, thr, flags = llfc_step_t(
             P, s[i], mode[i], vel_cmd[i, 0], vel_cmd[i, 1], vel_cmd[i, 2], yaw_rate_cmd[i],
             pos_cmd[i, 0], pos_cmd[i, 1], pos_cmd[i, 2], pos[i, 0], pos[i, 1], pos[i, 2],
@@ -254,7 +252,7 @@ def llfc_step_batch(params: LLFCParams, state: np.ndarray, mode: np.ndarray,
     pwm = np.empty((n, 8))
     diag = np.empty((n, 4))
     driver = _batch_parallel if n >= PARALLEL_MIN_BATCH else _batch_serial
-    driver(params, state, arr(mode, (n,), np.int64), arr(vel_cmd_ned_m_s, (n, 3)),
+    driver(n, params, state, arr(mode, (n,), np.int64), arr(vel_cmd_ned_m_s, (n, 3)),
            arr(yaw_rate_cmd_rad_s, (n,)), arr(pos_cmd_ned_m, (n, 3)), arr(pos_ned_m, (n, 3)),
            arr(vel_ned_m_s, (n, 3)), arr(q_ned_frd, (n, 4)), arr(gyro_frd_rad_s, (n, 3)),
            arr(accel_ned_m_s2, (n, 3)), float(dt_s), pwm, diag)

@@ -28,7 +28,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from sim_bridge.physics import _validate, geometry
@@ -391,10 +390,9 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
     s.tick[i] += 1
 
 
-def _advance_batch(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, vcmd, yrcmd, pcmd,
-                   active, noise, n_steps):
-    n = s.rb.shape[0]
-    for i in numba.prange(n):
+def _advance_batch(lo, hi, P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, vcmd,
+                   yrcmd, pcmd, active, noise, n_steps):
+    for i in range(lo, hi):
         if not active[i]:
             continue
         rb_prev = np.empty(RB_SIZE)
@@ -432,7 +430,7 @@ def advance(params: SimParams, wind: WindFilter, state: SimState, inputs: SimInp
         raise ValueError(f"noise must have shape {(n, n_steps, 3, 4)}, got {noise.shape}")
     out = state if inplace else state.copy()
     driver = _advance_parallel if n >= PARALLEL_MIN_BATCH else _advance_serial
-    driver(params, wind.phi, wind.chol, wind.c_out, wind.mean_ned_m_s, wind.axes_ned, out,
+    driver(n, params, wind.phi, wind.chol, wind.c_out, wind.mean_ned_m_s, wind.axes_ned, out,
            np.ascontiguousarray(inputs.mode, dtype=np.int64),
            np.ascontiguousarray(inputs.vel_cmd_ned_m_s, dtype=np.float64),
            np.ascontiguousarray(inputs.yaw_rate_cmd_rad_s, dtype=np.float64),

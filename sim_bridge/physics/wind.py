@@ -55,7 +55,6 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from scipy import special
 
@@ -430,8 +429,8 @@ def wind_step_t(phi_i, chol_i, c_out_i, mean_i, axes_i, x_i, xi_i):
     return wn, we, wd
 
 
-def _simulate_wind_driver(phi, chol, c_out, mean, axes, x, noise, out):
-    for i in numba.prange(x.shape[0]):
+def _simulate_wind_driver(lo, hi, phi, chol, c_out, mean, axes, x, noise, out):
+    for i in range(lo, hi):
         for k in range(noise.shape[1]):
             wn, we, wd = wind_step_t(phi[i], chol[i], c_out[i], mean[i], axes[i], x[i],
                                      noise[i, k])
@@ -461,7 +460,7 @@ def simulate_wind(filt: WindFilter, x0: np.ndarray, noise: np.ndarray,
     out = np.empty((n, xi.shape[1], 3))
     use_parallel = n >= PARALLEL_MIN_BATCH if parallel is None else parallel
     driver = _simulate_parallel if use_parallel else _simulate_serial
-    driver(filt.phi, filt.chol, filt.c_out, filt.mean_ned_m_s, filt.axes_ned, x, xi, out)
+    driver(n, filt.phi, filt.chol, filt.c_out, filt.mean_ned_m_s, filt.axes_ned, x, xi, out)
     return out, x
 
 
