@@ -40,6 +40,73 @@ def _hover(args: argparse.Namespace) -> int:
     return 0 if summary.ok else 1
 
 
+def _sim(args: argparse.Namespace) -> int:
+    from sim_bridge.cli import run, settings_from_args
+    from sim_bridge.log import configure
+    from sim_bridge.server import ConfigError
+
+    configure(json_output=args.log_json, level=args.log_level)
+    try:
+        settings = settings_from_args(args)
+    except ConfigError as exc:
+        print(f"linelander sim: {exc}", file=sys.stderr)
+        return 2
+    return run(settings)
+
+
+def _add_sim(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from sim_bridge.cli import add_arguments
+
+    sim = sub.add_parser(
+        "sim", help="a fake ArduPilot Copter over MAVLink (TCP 5760 like SITL) next to a "
+                    "power line, with a simulated LiDAR on MQTT")
+    add_arguments(sim)
+    sim.set_defaults(func=_sim)
+
+
+def _companion(args: argparse.Namespace) -> int:
+    from companion.app import run_from_args
+
+    return run_from_args(args)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from companion.errors import RecordError
+    from companion.replay import plot_record
+
+    try:
+        out = plot_record(Path(args.record), Path(args.output) if args.output else None)
+    except RecordError as exc:
+        print(f"linelander replay: {exc}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+def _add_companion(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    # The options are declared here, not imported, so that building the parser imports
+    # nothing of the flight code.
+    comp = sub.add_parser(
+        "companion", help="the flight-side service: MAVLink + MQTT in, gated GUIDED "
+                          "velocity setpoints out (python -m companion)")
+    comp.add_argument("--config", default=None, metavar="FILE",
+                      help="YAML or TOML settings file (default: $LINELANDER_CONFIG); "
+                           "LINELANDER_<SECTION>__<KEY> variables override it")
+    comp.add_argument("--check-config", action="store_true",
+                      help="validate the settings, gating table and success map, print the "
+                           "effective settings as JSON and exit")
+    comp.set_defaults(func=_companion)
+    rep = sub.add_parser("replay", help="plot a flight record (y-h path, errors and "
+                                        "setpoints over time) to a PNG")
+    rep.add_argument("record", metavar="RECORD",
+                     help="a record folder (or its decisions.jsonl)")
+    rep.add_argument("-o", "--output", default=None, metavar="PNG",
+                     help="output file (default RECORD/replay.png)")
+    rep.set_defaults(func=_replay)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
     parser = argparse.ArgumentParser(prog="linelander", description=__doc__)
@@ -58,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="simulated duration, s (default 30)")
     hover.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     hover.set_defaults(func=_hover)
+    _add_companion(sub)
+    _add_sim(sub)
     return parser
 
 

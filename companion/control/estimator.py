@@ -55,7 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from companion.control import _validate as V
+from companion.control import _validate as chk
 from companion.control.angles import fold_half_pi
 
 __all__ = [
@@ -92,12 +92,12 @@ class EstimatorParams:
 
     def __post_init__(self) -> None:
         for name in ("gain_y", "gain_h", "gain_yaw"):
-            v = V.in_range(name, getattr(self, name), 0.0, 1.0)
+            v = chk.in_range(name, getattr(self, name), 0.0, 1.0)
             if v == 0.0:
-                raise V.ParameterError(f"{name} must be > 0 (0 would never fuse a scan)")
+                raise chk.ParameterError(f"{name} must be > 0 (0 would never fuse a scan)")
             object.__setattr__(self, name, v)
-        object.__setattr__(self, "max_dt_s", V.positive("max_dt_s", self.max_dt_s))
-        object.__setattr__(self, "max_age_s", V.positive("max_age_s", self.max_age_s))
+        object.__setattr__(self, "max_dt_s", chk.positive("max_dt_s", self.max_dt_s))
+        object.__setattr__(self, "max_age_s", chk.positive("max_age_s", self.max_age_s))
 
 
 class CableMeasurement(NamedTuple):

@@ -31,16 +31,25 @@ from typing import NamedTuple
 
 import numpy as np
 
-from companion.control import _validate as V
+from companion.control import _validate as chk
 from companion.control.angles import TWO_PI
 
-__all__ = ["HLPCInput", "HLPCOutput", "HLPCParams", "HLPCState", "HLPCTarget", "hlpc_step",
-           "init_hlpc"]
+__all__ = ["CABLE", "CMD_DN", "CMD_NEG_X", "CMD_R", "CMD_X", "CMD_Y", "CMD_Y2", "N_CMD",
+           "HLPCInput", "HLPCOutput",
+           "HLPCParams", "HLPCState", "HLPCTarget", "cable_to_body", "heading_phasor",
+           "hlpc_kernel", "hlpc_step", "init_hlpc"]
 
 _PI = np.pi
 # Rows of the kernel's input matrix w: the six HLPCInput fields, the two filtered rates,
 # the wrapped yaw error.
 _W_Y, _W_H, _W_YAW, _W_YR, _W_YAWR, _W_PILOT, _W_FY, _W_FYAW, _W_E = range(9)
+CMD_Y2, CMD_NEG_X, CMD_X, CMD_Y, CMD_DN, CMD_R = range(6)
+"""Columns of the (N, 6) cable-frame command: v_y, −v_x, v_x, v_y, v_down, yaw rate. The
+repeats make (v_x, v_y, v_down) = [2:5] and (v_y, −v_x, ·) = [0:3] contiguous, so the
+rotation into the heading frame is two products and a sum (:func:`cable_to_body`)."""
+CABLE = slice(CMD_X, CMD_DN + 1)
+"""The (v_x, v_y, v_down) columns."""
+N_CMD = 6
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,7 +61,7 @@ class HLPCParams:
         kd_y: lateral derivative gain, (m/s)/(m/s). Default 0.3.
         kp_yaw_1_s: yaw proportional gain, (rad/s)/rad. Default 1.0.
         kd_yaw: yaw derivative gain, (rad/s)/(rad/s). Default 0.1.
-        kp_h_1_s: altitude proportional gain, (m/s)/m. Default 0.5.
+        kp_h_1_s: altitude proportional gain, (m/s)/m. Default 0.4.
         d_filter_tau_s: time constant of the derivative low-pass, s (0 = none). Default 0.1.
         max_lateral_m_s: |v_y| limit, m/s. Default 1.0.
         max_climb_m_s: upward speed limit, m/s. Default 1.0.
@@ -65,50 +74,55 @@ class HLPCParams:
     kd_y: float = 0.3
     kp_yaw_1_s: float = 1.0
     kd_yaw: float = 0.1
-    kp_h_1_s: float = 0.5
+    kp_h_1_s: float = 0.4
     d_filter_tau_s: float = 0.1
     max_lateral_m_s: float = 1.0
     max_climb_m_s: float = 1.0
     max_descent_m_s: float = 0.5
     max_yaw_rate_rad_s: float = 0.5
     max_along_m_s: float = 3.0
-    gain_matrix: np.ndarray = field(init=False, repr=False, compare=False)
-    """(4, 9) map from the kernel input rows to [v_x, v_y, v_dn, r] (derived)."""
+    gain_matrix_t: np.ndarray = field(init=False, repr=False, compare=False)
+    """(9, 6) map from the kernel input rows to the command columns (derived)."""
     lo: np.ndarray = field(init=False, repr=False, compare=False)
-    """(4, 1) lower output bounds [v_x, v_y, v_dn, r] (derived)."""
+    """(6,) lower output bounds of the command columns (derived)."""
     hi: np.ndarray = field(init=False, repr=False, compare=False)
-    """(4, 1) upper output bounds (derived)."""
-    neg_inv_tau: float = field(init=False, repr=False, compare=False)
-    """−1 / d_filter_tau_s (−1e9 for 0), 1/s (derived)."""
+    """(6,) upper output bounds (derived)."""
+    tau_s: float = field(init=False, repr=False, compare=False)
+    """d_filter_tau_s, floored at 1e-9 s (derived)."""
 
     def __post_init__(self) -> None:
         for name in ("kp_y_1_s", "kd_y", "kp_yaw_1_s", "kd_yaw", "kp_h_1_s", "d_filter_tau_s"):
-            object.__setattr__(self, name, V.non_negative(name, getattr(self, name)))
+            object.__setattr__(self, name, chk.non_negative(name, getattr(self, name)))
         for name in ("max_lateral_m_s", "max_climb_m_s", "max_descent_m_s",
                      "max_yaw_rate_rad_s", "max_along_m_s"):
-            object.__setattr__(self, name, V.positive(name, getattr(self, name)))
-        k = np.zeros((4, 9))
-        k[0, _W_PILOT] = 1.0
-        k[1, _W_Y], k[1, _W_FY] = -self.kp_y_1_s, -self.kd_y
-        k[2, _W_H] = self.kp_h_1_s
-        k[3, _W_E], k[3, _W_FYAW] = -self.kp_yaw_1_s, -self.kd_yaw
-        hi = np.array([[self.max_along_m_s], [self.max_lateral_m_s], [self.max_descent_m_s],
-                       [self.max_yaw_rate_rad_s]])
+            object.__setattr__(self, name, chk.positive(name, getattr(self, name)))
+        k = np.zeros((N_CMD, 9))
+        k[CMD_X, _W_PILOT] = 1.0
+        k[CMD_Y, _W_Y], k[CMD_Y, _W_FY] = -self.kp_y_1_s, -self.kd_y
+        k[CMD_Y2] = k[CMD_Y]
+        k[CMD_NEG_X] = -k[CMD_X]
+        k[CMD_DN, _W_H] = self.kp_h_1_s
+        k[CMD_R, _W_E], k[CMD_R, _W_FYAW] = -self.kp_yaw_1_s, -self.kd_yaw
+        hi = np.array([self.max_lateral_m_s, self.max_along_m_s, self.max_along_m_s,
+                       self.max_lateral_m_s, self.max_descent_m_s, self.max_yaw_rate_rad_s])
         lo = -hi
-        lo[2, 0] = -self.max_climb_m_s
-        for a in (k, hi, lo):
+        lo[CMD_DN] = -self.max_climb_m_s
+        kt = np.ascontiguousarray(k.T)
+        for a in (kt, hi, lo):
             a.setflags(write=False)
-        object.__setattr__(self, "gain_matrix", k)
+        object.__setattr__(self, "gain_matrix_t", kt)
         object.__setattr__(self, "hi", hi)
         object.__setattr__(self, "lo", lo)
-        object.__setattr__(self, "neg_inv_tau", -1.0 / max(self.d_filter_tau_s, 1e-9))
+        object.__setattr__(self, "tau_s", max(self.d_filter_tau_s, 1e-9))
 
     def target_offset(self, y_t_m: np.ndarray | float, h_t_m: np.ndarray | float) -> np.ndarray:
-        """(4, N) or (4, 1) pre-saturation offset that brings the targets in."""
+        """(N, 6) (or (6,) for scalar targets) pre-saturation offset of the command columns
+        that brings the targets in: kp_y y_t on the v_y columns, −kp_h h_t on v_down."""
         y, h = np.broadcast_arrays(np.asarray(y_t_m, dtype=np.float64),
                                    np.asarray(h_t_m, dtype=np.float64))
         zero = np.zeros_like(y)
-        return np.array([zero, self.kp_y_1_s * y, -self.kp_h_1_s * h, zero]).reshape(4, -1)
+        vy = self.kp_y_1_s * y
+        return np.stack([vy, zero, zero, vy, -self.kp_h_1_s * h, zero], axis=-1)
 
 
 class HLPCState(NamedTuple):
@@ -175,42 +189,62 @@ def init_hlpc(n: int) -> HLPCState:
     return HLPCState(np.zeros((n, 2)), np.full(n, -np.inf))
 
 
-def hlpc_kernel(p: HLPCParams, rate_f: np.ndarray, t_prev_s: np.ndarray, z: np.ndarray,
-                yaw_e_rad: np.ndarray, offset: np.ndarray, t_s: float | np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def hlpc_kernel(p: HLPCParams, rate_f: np.ndarray, dt_s: np.ndarray, w: np.ndarray,
+                mask: np.ndarray | float, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The controller arithmetic, shared by :func:`hlpc_step` and the landing ``step``.
+
+    ``command = sat(mask ⊙ (K w) + offset)``: ``mask`` switches loops off (0) per column and
+    ``offset`` carries the targets (premultiplied by the gains) or, where the loop is off, a
+    fixed rate (the state machine's descent and climb).
 
     Args:
         p: gains and limits.
-        rate_f: (N, 2) filter state.  t_prev_s: (N,) time of the last update.
-        z: (6, N) rows in :class:`HLPCInput` order (finite).
-        yaw_e_rad: (N,) yaw error minus its target (wrapped here).
-        offset: (4, N) or (4, 1) from :meth:`HLPCParams.target_offset`.
-        t_s: now, s.
+        rate_f: (N, 2) filter state.
+        dt_s: (N,) time since the last update, s (inf on the first call).
+        w: (9, N) work matrix: rows 0–5 the :class:`HLPCInput` fields (finite), row 8 the
+            yaw error minus its target, wrapped to [−π, π]; rows 6–7 are filled here with
+            the filtered rates.
+        mask: (N, 6), (6,) or scalar per command column (CMD_*).
+        offset: (N, 6) or (6,), see :meth:`HLPCParams.target_offset`.
 
     Returns:
-        (new rate_f (N, 2), new t_s (N,), (4, N) saturated [v_x, v_y, v_dn, r], cable frame).
+        (new rate_f (N, 2), (N, 6) saturated cable-frame command, CMD_* columns).
     """
-    dt = np.fmax(t_s - t_prev_s, 0.0)
-    alpha = 1.0 - np.exp(dt * p.neg_inv_tau)
-    f_prev = rate_f.T
-    f = f_prev + alpha * (z[3:5] - f_prev)
-    e = np.remainder(yaw_e_rad + _PI, TWO_PI) - _PI
-    w = np.concatenate((z, f, e[None]))
-    cmd = np.dot(p.gain_matrix, w) + offset
+    # First-order low-pass, backward Euler (stable for any step):
+    # f = r + τ/(τ + dt) (f_prev − r); dt = inf takes the raw rate, dt <= 0 holds.
+    decay = p.tau_s / (np.fmax(dt_s, 0.0) + p.tau_s)
+    rates = w[_W_YR:_W_PILOT]
+    f = w[_W_FY:_W_E]
+    np.subtract(rate_f.T, rates, out=f)
+    f *= decay
+    f += rates
+    cmd = np.dot(w.T, p.gain_matrix_t)
+    cmd *= mask
+    cmd += offset
     # fmax/fmin: even an overflow of absurd finite inputs cannot leave the limits.
     np.fmax(cmd, p.lo, out=cmd)
     np.fmin(cmd, p.hi, out=cmd)
-    t_new = np.empty_like(dt)
-    t_new[...] = t_s
-    return f.T, t_new, cmd
+    return f.T, cmd
 
 
-def cable_to_body(cmd: np.ndarray, yaw_err_rad: np.ndarray) -> np.ndarray:
-    """(≥3, N) cable-frame [v_x, v_y, v_dn, ...] → (N, 3) heading-aligned body velocity."""
-    s, c = np.sin(yaw_err_rad), np.cos(yaw_err_rad)
-    vx, vy = cmd[0], cmd[1]
-    return np.array([c * vx + s * vy, c * vy - s * vx, cmd[2]]).T
+_ROT_GAIN = np.array([1.0, 1.0, 0.0, 1.0, 1.0, 0.0])
+_ROT_PHASE = np.array([0.5 * np.pi, 0.5 * np.pi, 0.5 * np.pi, 0.0, 0.0, 0.0])
+
+
+def heading_phasor(yaw_err_rad: np.ndarray) -> np.ndarray:
+    """(N, 6) rotation weights [cψ, cψ, 1, sψ, sψ, 0] of the yaw error (one sine call)."""
+    return np.sin(yaw_err_rad.reshape(-1, 1) * _ROT_GAIN + _ROT_PHASE)
+
+
+def cable_to_body(cmd: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """(N, 6) cable-frame command (CMD_* columns) → (N, 3) heading-aligned body velocity:
+    the horizontal part rotated by −ψ about the vertical,
+    x_b = cψ v_x + sψ v_y,  y_b = cψ v_y − sψ v_x,  z_b = v_down,
+    i.e. ``cmd[:, 2:5] · [cψ, cψ, 1] + cmd[:, 0:3] · [sψ, sψ, 0]`` (``rot`` from
+    :func:`heading_phasor`)."""
+    body = cmd[:, CMD_X:CMD_R] * rot[:, :3]
+    body += cmd[:, :CMD_X + 1] * rot[:, 3:]
+    return body
 
 
 def hlpc_step(
@@ -228,17 +262,20 @@ def hlpc_step(
 
     Returns:
         (new state, setpoints). Finite inputs give finite setpoints within the limits; a
-        non-finite input gives non-finite setpoints (the landing ``step`` replaces such
-        inputs by zero and aborts).
+        non-finite input gives NaN setpoints for that trajectory and leaves its state
+        untouched (the landing ``step`` instead replaces such inputs by zero and aborts).
     """
     z = np.array(inp, dtype=np.float64)
-    ok = np.isfinite(z).all(0) & np.isfinite(np.add(t_s, 0.0))
-    z = np.where(ok, z, 0.0)
-    yaw = z[2]
-    rate_f, t_new, cmd = hlpc_kernel(params, state.rate_f, state.t_s, z,
-                                     np.subtract(yaw, target.yaw_rad),
-                                     params.target_offset(target.y_m, target.h_m), t_s)
-    cmd = np.where(ok, cmd, np.nan)
-    new_state = HLPCState(np.where(ok[:, None], rate_f, state.rate_f),
-                          np.where(ok, t_new, state.t_s))
-    return new_state, HLPCOutput(cable_to_body(cmd, yaw), cmd[3], cmd[:3].T)
+    n = z.shape[1]
+    t = np.broadcast_to(np.asarray(t_s, dtype=np.float64), (n,))
+    ok = np.isfinite(z).all(0) & np.isfinite(t)
+    w = np.zeros((9, n))
+    w[:6] = np.where(ok, z, 0.0)
+    e = np.subtract(w[_W_YAW], target.yaw_rad)
+    w[_W_E] = np.where(np.isfinite(e), np.remainder(e + _PI, TWO_PI) - _PI, 0.0)
+    rate_f, cmd = hlpc_kernel(params, state.rate_f, np.where(ok, t - state.t_s, 0.0), w, 1.0,
+                              params.target_offset(target.y_m, target.h_m))
+    cmd[~ok] = np.nan
+    new_state = HLPCState(np.where(ok[:, None], rate_f, state.rate_f), np.where(ok, t, state.t_s))
+    return new_state, HLPCOutput(cable_to_body(cmd, heading_phasor(w[_W_YAW])), cmd[:, CMD_R],
+                                 cmd[:, CABLE])

@@ -2,12 +2,18 @@
 
 ``step(params, state, obs, t_s) -> (state, outputs)`` advances N trajectories at once:
 
-1. computes every :class:`~companion.control.transitions.Cond` flag from the observations
-   (non-finite inputs are replaced by 0 for the arithmetic and flagged ``INPUT_INVALID``),
-2. applies the transition table (first matching row per trajectory, by mask),
-3. runs the HLPC with the new phase's targets and masks its outputs with the phase's row of
-   the command table (so ABORT commands exactly zero, CLIMB_OUT a pure climb, ...),
+1. stacks the observations and computes every :class:`~companion.control.transitions.Cond`
+   flag in one window test ``|value − centre| <= half`` (non-finite inputs fail their
+   FINITE_* condition, i.e. INVALID_INPUT, and are replaced by 0 for the arithmetic),
+2. updates the gate timers and applies the transition table (first matching row per
+   trajectory: one matrix product, see :mod:`~companion.control.transitions`),
+3. runs the HLPC with the new phase's row of the command table: loop masks and targets,
+   or fixed rates (so ABORT commands exactly zero, CLIMB_OUT a pure climb, DESCEND its
+   descent rate),
 4. rotates the cable-frame setpoint into the heading-aligned body frame.
+
+Numpy calls are few and whole-batch, because at N = 1 each costs ~0.5 µs whatever its
+size (budget: 30 µs per update).
 
 The same function runs in the companion (N = 1 at 50 Hz) and in the Monte Carlo study
 (N = 10^4–10^5, phases and strategies may differ per trajectory). It never raises on data
@@ -21,40 +27,44 @@ from typing import NamedTuple
 import numpy as np
 
 from companion.control.estimator import CableFrameState
-from companion.control.hlpc import HLPCState, cable_to_body, hlpc_kernel, init_hlpc
+from companion.control.hlpc import CABLE, CMD_R, cable_to_body, heading_phasor, hlpc_kernel
 from companion.control.params import (
     CMD_MASK,
-    CMD_POST,
-    CMD_PRE,
+    CMD_OFFSET,
+    FLAG_COMMANDING,
+    FLAG_UPD,
     HLPC_ROWS,
-    OBS_YAW,
+    INFO_ABORT,
+    INFO_HANDBACK,
+    INFO_PHASE,
+    INFO_REASON,
     LandingParams,
 )
-from companion.control.phases import GateCheck, Phase, Reason, Strategy
+from companion.control.phases import GateCheck, Phase, Strategy
 from companion.control.transitions import (
+    COMPILED,
+    FINITE_CONDS,
     GATE_CONDS,
     HELD_CONDS,
     N_PHASE_ROWS,
     WINDOW_CONDS,
     Cond,
-    compile_table,
 )
 
 __all__ = ["LandingOutputs", "LandingState", "Observations", "init_state", "observations",
            "step"]
 
-_TABLE = compile_table()
+_COEF = COMPILED.coef
 _N_FLOAT = 10          # leading float fields of Observations that must be finite
 _N_GATE = len(GateCheck)
 _N_COND_ROWS = N_PHASE_ROWS + len(Cond)
 _N_WINDOWS = N_PHASE_ROWS + len(WINDOW_CONDS)
-_ROW_INPUT_OK = N_PHASE_ROWS + Cond.INPUT_OK
-_ROW_IN_GATE = int(Phase.GATE)
+_FINITE_ROWS = slice(N_PHASE_ROWS + FINITE_CONDS[0], N_PHASE_ROWS + FINITE_CONDS[-1] + 1)
 _GATE_ROWS = slice(N_PHASE_ROWS + GATE_CONDS[0], N_PHASE_ROWS + GATE_CONDS[-1] + 1)
-_GATE_DEV = _GATE_ROWS                         # same rows in the window deviations
 _HELD_ROWS = slice(N_PHASE_ROWS + HELD_CONDS[0], N_PHASE_ROWS + HELD_CONDS[-1] + 1)
-_ABORT = np.uint8(Phase.ABORT)
-_ENGAGED = np.uint8(Reason.ENGAGED)
+_W_YAW, _W_E = 2, 8                            # rows of the HLPC work matrix
+CLOCK_PHASE_T0, CLOCK_ENGAGED, CLOCK_LAST = range(3)
+"""Columns of :attr:`LandingState.clock_s`."""
 
 
 class Observations(NamedTuple):
@@ -99,23 +109,36 @@ class LandingState(NamedTuple):
     Attributes:
         phase: (N,) uint8 :class:`Phase` code.
         strategy: (N,) uint8 :class:`Strategy` code (fixed for the run).
-        phase_t0_s: (N,) time the current phase was entered, s.
-        engage_t_s: (N,) time of engagement, s (tracks ``t_s`` while IDLE).
+        clock_s: (N, 3) times, s: entry into the current phase, engagement (tracks the
+            update time while IDLE), last update (−inf before the first).
         gate_since_s: (N, G) time since which each :class:`GateCheck` has passed
-            continuously while in GATE (inf while failing or outside GATE), s.
-        reason: (N,) uint8 :class:`Reason` of the last transition.
+            continuously (inf while failing), s. The timers run in every phase; only GATE
+            uses them (GATE_PASSED needs every check held for ``gate.hold_s``).
         abort_reason: (N,) uint8 abort :class:`Reason` that started the abort (NONE before).
-        hlpc: derivative-filter state of the controller.
+        rate_f: (N, 2) the HLPC's filtered measured rates [lateral m/s, yaw rad/s].
     """
 
     phase: np.ndarray
     strategy: np.ndarray
-    phase_t0_s: np.ndarray
-    engage_t_s: np.ndarray
+    clock_s: np.ndarray
     gate_since_s: np.ndarray
-    reason: np.ndarray
     abort_reason: np.ndarray
-    hlpc: HLPCState
+    rate_f: np.ndarray
+
+    @property
+    def phase_t0_s(self) -> np.ndarray:
+        """(N,) time the current phase was entered, s."""
+        return self.clock_s[:, CLOCK_PHASE_T0]
+
+    @property
+    def engage_t_s(self) -> np.ndarray:
+        """(N,) time of engagement, s."""
+        return self.clock_s[:, CLOCK_ENGAGED]
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """(N,) time of the last update, s."""
+        return self.clock_s[:, CLOCK_LAST]
 
 
 class LandingOutputs(NamedTuple):
@@ -132,8 +155,8 @@ class LandingOutputs(NamedTuple):
         handback_mode: (N,) uint8 :class:`HandbackMode` to request (NONE but in HANDBACK).
         gate_value: (N, G) value of each :class:`GateCheck` (|x − centre|).
         gate_limit: (G,) its limit (half-width).
-        gate_pass: (N, G) bool, the check passes now.
-        gate_held_s: (N, G) how long it has passed continuously in GATE, s (0 if not).
+        gate_pass: (N, G) bool, the check passes now (how long it has passed is
+            ``t_s − state.gate_since_s``).
     """
 
     vel_body_m_s: np.ndarray
@@ -146,7 +169,6 @@ class LandingOutputs(NamedTuple):
     gate_value: np.ndarray
     gate_limit: np.ndarray
     gate_pass: np.ndarray
-    gate_held_s: np.ndarray
 
 
 def init_state(n: int, strategy: Strategy | int | np.ndarray, t_s: float = 0.0,
@@ -158,15 +180,15 @@ def init_state(n: int, strategy: Strategy | int | np.ndarray, t_s: float = 0.0,
     strat = np.broadcast_to(np.asarray(strategy, dtype=np.uint8), (n,)).copy()
     if not np.isin(strat, [int(s) for s in Strategy]).all():
         raise ValueError(f"strategy codes must be in {[int(s) for s in Strategy]}")
+    clock = np.full((n, 3), float(t_s))
+    clock[:, CLOCK_LAST] = -np.inf
     return LandingState(
         phase=np.full(n, int(Phase(phase)), dtype=np.uint8),
         strategy=strat,
-        phase_t0_s=np.full(n, float(t_s)),
-        engage_t_s=np.full(n, float(t_s)),
+        clock_s=clock,
         gate_since_s=np.full((n, _N_GATE), np.inf),
-        reason=np.zeros(n, dtype=np.uint8),
         abort_reason=np.zeros(n, dtype=np.uint8),
-        hlpc=init_hlpc(n),
+        rate_f=np.zeros((n, 2)),
     )
 
 
@@ -204,55 +226,46 @@ def step(params: LandingParams, state: LandingState, obs: Observations,
         (new state, outputs). See :class:`LandingOutputs`.
     """
     p = params
-    raw = np.array((*obs, t_s - state.phase_t0_s, t_s - state.engage_t_s, state.strategy,
-                    state.phase), dtype=np.float64)                              # (20, N)
-    fin = np.isfinite(raw[:_N_FLOAT])
-    ok_in = fin.all(0)
-    np.logical_not(fin, out=fin)
-    np.copyto(raw[:_N_FLOAT], 0.0, where=fin)            # the arithmetic below sees zeros
+    t_col = t_s if isinstance(t_s, float | int) else np.asarray(t_s, np.float64).reshape(-1, 1)
+    elapsed = t_col - state.clock_s     # (N, 3): in phase, since engagement, since last step
+    raw = np.array((*obs, elapsed[:, 0], elapsed[:, 1], state.strategy, state.phase),
+                   dtype=np.float64)                                             # (20, N)
 
-    # Condition matrix: phase one-hot, window tests |value − centre| <= half, INPUT_OK,
-    # gate timers (layout: transitions.N_PHASE_ROWS).
+    # Condition matrix: phase one-hot and window tests |value − centre| <= half, then the
+    # gate timers (layout: transitions.N_PHASE_ROWS). NaN is never inside a window.
     n = raw.shape[1]
     cond = np.empty((_N_COND_ROWS, n), dtype=bool)
     dev = raw.take(p.window_rows, 0)
     np.subtract(dev, p.window_centre, out=dev)
     np.abs(dev, out=dev)
     np.less_equal(dev, p.window_half, out=cond[:_N_WINDOWS])
-    cond[_ROW_INPUT_OK] = ok_in
+    # Non-finite inputs (they trigger INVALID_INPUT) become zeros for the arithmetic below.
+    np.copyto(raw[:_N_FLOAT], 0.0, where=~cond[_FINITE_ROWS])
+    # Gate timers: since when each check has passed continuously (inf: failing now).
     gpass = cond[_GATE_ROWS]
-    since = np.fmin(state.gate_since_s.T, t_s)           # re-armed (inf) on any violation
-    np.copyto(since, np.inf, where=~(gpass & cond[_ROW_IN_GATE]))
-    held = t_s - since
-    np.greater_equal(held, p.gate.hold_s, out=cond[_HELD_ROWS])
+    since = np.where(gpass, np.fmin(state.gate_since_s.T, t_s), np.inf)
+    np.less_equal(since, t_s - p.gate.hold_s, out=cond[_HELD_ROWS])
 
-    # Transition: first row with no unmet requirement, one matrix product (transitions.py).
-    row = np.dot(_TABLE.coef, cond).argmin(0)
-    new_phase = _TABLE.target.take(row)
-    reason = _TABLE.reason.take(row)
-    changed = reason != 0
+    # Transition: first row with no unmet requirement = the smallest key (transitions.py).
+    row = np.dot(_COEF, cond).min(0).astype(np.intp)
+    info = p.row_info.take(row, 0)                       # (N, 4) uint8, INFO_* columns
+    flags = p.row_flags.take(row, 0)                     # (N, 4) bool, FLAG_* columns
+    tbl = p.row_cmd.take(row, 0)                         # (N, 12) command-table row
 
     # Controller with the new phase's targets, masked by its row of the command table.
-    tbl = p.phase_cmd.take(new_phase, 0, mode="clip").T                          # (12, N)
-    yaw = raw[OBS_YAW]
-    rate_f, t_h, cmd = hlpc_kernel(p.hlpc, state.hlpc.rate_f, state.hlpc.t_s,
-                                   raw.take(HLPC_ROWS, 0), yaw, tbl[CMD_PRE], t_s)
-    cmd *= tbl[CMD_MASK]
-    cmd += tbl[CMD_POST]
+    w = raw.take(HLPC_ROWS, 0)                           # (9, N) HLPC work matrix
+    rot = heading_phasor(w[_W_YAW])                      # (N, 6) [cψ, cψ, 1, sψ, sψ, 0]
+    np.arctan2(rot[:, 3], rot[:, 0], out=w[_W_E])        # yaw error wrapped (target 0)
+    rate_f, cmd = hlpc_kernel(p.hlpc, state.rate_f, elapsed[:, CLOCK_LAST], w,
+                              tbl[:, CMD_MASK], tbl[:, CMD_OFFSET])
 
-    t0 = state.phase_t0_s.copy()
-    np.copyto(t0, t_s, where=changed)
-    t_eng = state.engage_t_s.copy()
-    np.copyto(t_eng, t_s, where=reason == _ENGAGED)
-    last = state.reason.copy()
-    np.copyto(last, reason, where=changed)
-    abort_reason = state.abort_reason.copy()
-    np.copyto(abort_reason, reason, where=new_phase == _ABORT)
-    new_state = LandingState(new_phase, state.strategy, t0, t_eng, since.T, last, abort_reason,
-                             HLPCState(rate_f, t_h))
+    clock = state.clock_s.copy()
+    np.copyto(clock, t_col, where=flags[:, FLAG_UPD])
+    phase_new = info[:, INFO_PHASE]
+    new_state = LandingState(phase_new, state.strategy, clock, since.T,
+                             np.maximum(state.abort_reason, info[:, INFO_ABORT]), rate_f)
     out = LandingOutputs(
-        cable_to_body(cmd, yaw), cmd[3], cmd[:3].T, new_phase, reason,
-        p.phase_commanding.take(new_phase, mode="clip"),
-        p.phase_handback.take(new_phase, mode="clip"),
-        dev[_GATE_DEV].T, p.gate.half[:, 0], gpass.T, np.fmax(held, 0.0).T)
+        cable_to_body(cmd, rot), cmd[:, CMD_R], cmd[:, CABLE], phase_new,
+        info[:, INFO_REASON], flags[:, FLAG_COMMANDING], info[:, INFO_HANDBACK],
+        dev[_GATE_ROWS].T, p.gate.limit, gpass.T)
     return new_state, out

@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.control import _validate as V
+from companion.control import _validate as chk
 from companion.control.errors import ParameterError
-from companion.control.hlpc import HLPCParams
+from companion.control.hlpc import CMD_DN, N_CMD, HLPCParams
 from companion.control.phases import GateCheck, HandbackMode, Phase, Strategy
-from companion.control.transitions import WINDOW_CONDS, Cond
+from companion.control.transitions import COMPILED, FINITE_CONDS, WINDOW_CONDS, Cond
 
 __all__ = ["AbortParams", "GateParams", "LandingParams"]
 
@@ -25,8 +25,9 @@ __all__ = ["AbortParams", "GateParams", "LandingParams"]
 (OBS_Y, OBS_H, OBS_YAW, OBS_XR, OBS_YR, OBS_HR, OBS_YAWR, OBS_ROLL, OBS_ROLLR, OBS_PILOT,
  OBS_AGE, OBS_VALID, OBS_PILOT_ABORT, OBS_ENGAGE, OBS_CONTACT, OBS_LEGS,
  OBS_T_PHASE, OBS_T_ENGAGED, OBS_STRATEGY, OBS_PHASE) = range(20)
-HLPC_ROWS = np.array([OBS_Y, OBS_H, OBS_YAW, OBS_YR, OBS_YAWR, OBS_PILOT])
-"""Observation rows in HLPCInput order."""
+HLPC_ROWS = np.array([OBS_Y, OBS_H, OBS_YAW, OBS_YR, OBS_YAWR, OBS_PILOT, OBS_Y, OBS_Y, OBS_Y])
+"""Observation rows in HLPCInput order, padded to the HLPC work matrix's nine rows (the
+last three are overwritten)."""
 _BIG_M = 1e6
 """Half-width that turns a window test into a one-sided one (values are far below it)."""
 
@@ -86,25 +87,29 @@ class GateParams:
     """(G, 1) half-width of each gate check: passes when |value − centre| <= half."""
     rows: np.ndarray = field(init=False, repr=False, compare=False)
     """(G,) observation row of each gate check (derived)."""
+    limit: np.ndarray = field(init=False, repr=False, compare=False)
+    """(G,) the half-widths as a flat vector (the panel's "limit" column; derived)."""
 
     def __post_init__(self) -> None:
         for name in ("target_y_m", "target_h_m", "zone_y_min_m", "zone_y_max_m",
                      "zone_h_min_m", "zone_h_max_m"):
-            object.__setattr__(self, name, V.finite(name, getattr(self, name)))
+            object.__setattr__(self, name, chk.finite(name, getattr(self, name)))
         for name in ("max_y_rate_m_s", "max_h_rate_m_s", "max_along_rate_m_s", "max_roll_rad",
                      "max_roll_rate_rad_s", "max_yaw_err_rad", "max_yaw_rate_rad_s"):
-            object.__setattr__(self, name, V.limit(name, getattr(self, name)))
-        object.__setattr__(self, "hold_s", V.non_negative("hold_s", self.hold_s))
-        V.below("zone_y_min_m", self.zone_y_min_m, "zone_y_max_m", self.zone_y_max_m)
-        V.below("zone_h_min_m", self.zone_h_min_m, "zone_h_max_m", self.zone_h_max_m)
+            object.__setattr__(self, name, chk.limit(name, getattr(self, name)))
+        object.__setattr__(self, "hold_s", chk.non_negative("hold_s", self.hold_s))
+        chk.below("zone_y_min_m", self.zone_y_min_m, "zone_y_max_m", self.zone_y_max_m)
+        chk.below("zone_h_min_m", self.zone_h_min_m, "zone_h_max_m", self.zone_h_max_m)
         if self.zone_h_min_m <= 0.0:
             raise ParameterError(f"zone_h_min_m must be > 0 (above the conductor), got "
                                  f"{self.zone_h_min_m!r}")
         if not (self.zone_y_min_m <= self.target_y_m <= self.zone_y_max_m
                 and self.zone_h_min_m <= self.target_h_m <= self.zone_h_max_m):
             raise ParameterError("the target (target_y_m, target_h_m) must lie inside the zone")
-        yc, yh = 0.5 * (self.zone_y_min_m + self.zone_y_max_m), 0.5 * (self.zone_y_max_m - self.zone_y_min_m)
-        hc, hh = 0.5 * (self.zone_h_min_m + self.zone_h_max_m), 0.5 * (self.zone_h_max_m - self.zone_h_min_m)
+        yc = 0.5 * (self.zone_y_min_m + self.zone_y_max_m)
+        yh = 0.5 * (self.zone_y_max_m - self.zone_y_min_m)
+        hc = 0.5 * (self.zone_h_min_m + self.zone_h_max_m)
+        hh = 0.5 * (self.zone_h_max_m - self.zone_h_min_m)
         lim = {
             GateCheck.Y_ZONE: (yc, yh), GateCheck.H_ZONE: (hc, hh),
             GateCheck.Y_RATE: (0.0, self.max_y_rate_m_s),
@@ -118,6 +123,7 @@ class GateParams:
         object.__setattr__(self, "centre", _frozen(np.array([[lim[g][0]] for g in GateCheck])))
         object.__setattr__(self, "half", _frozen(np.array([[lim[g][1]] for g in GateCheck])))
         object.__setattr__(self, "rows", _frozen(np.array([_GATE_ROW[g] for g in GateCheck])))
+        object.__setattr__(self, "limit", _frozen(self.half[:, 0].copy()))
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,7 +137,9 @@ class AbortParams:
         descend_max_lateral_m: LATERAL_LIMIT above this |y| during DESCEND, m. Default 0.25.
         abort_zone_h_m: ABORT_ZONE when at most this high above the conductor ... m.
             Default 0.8.
-        abort_zone_y_m: ... and further than this to the side, m. Default 0.45.
+        abort_zone_y_m: ... and further than this to the side, m. Default 0.25 (just
+            outside the struts of the default geometry, whose outer faces are at 0.23 m:
+            lower and wider, the cable meets a strut or the cage).
         approach_timeout_s, align_timeout_s, gate_timeout_s, descend_timeout_s,
         touchdown_timeout_s: PHASE_TIMEOUT per phase, s. Defaults 40, 30, 20, 30, 10.
         attempt_timeout_s: ATTEMPT_TIMEOUT since engagement, s. Default 120.
@@ -144,7 +152,7 @@ class AbortParams:
     max_roll_rate_rad_s: float = 1.0
     descend_max_lateral_m: float = 0.25
     abort_zone_h_m: float = 0.8
-    abort_zone_y_m: float = 0.45
+    abort_zone_y_m: float = 0.25
     approach_timeout_s: float = 40.0
     align_timeout_s: float = 30.0
     gate_timeout_s: float = 20.0
@@ -157,17 +165,24 @@ class AbortParams:
                      "descend_max_lateral_m", "approach_timeout_s", "align_timeout_s",
                      "gate_timeout_s", "descend_timeout_s", "touchdown_timeout_s",
                      "attempt_timeout_s"):
-            object.__setattr__(self, name, V.limit(name, getattr(self, name)))
-        object.__setattr__(self, "abort_zone_h_m", V.finite("abort_zone_h_m", self.abort_zone_h_m))
+            object.__setattr__(self, name, chk.limit(name, getattr(self, name)))
+        object.__setattr__(self, "abort_zone_h_m",
+                           chk.finite("abort_zone_h_m", self.abort_zone_h_m))
         object.__setattr__(self, "abort_zone_y_m",
-                           V.non_negative("abort_zone_y_m", self.abort_zone_y_m))
+                           chk.non_negative("abort_zone_y_m", self.abort_zone_y_m))
 
 
-# Columns of the per-phase command table, for [v_x, v_y, v_dn, r]: offsets before the
-# saturation (targets, premultiplied by the gains), output masks, offsets after the mask.
-CMD_PRE = slice(0, 4)
-CMD_MASK = slice(4, 8)
-CMD_POST = slice(8, 12)
+# Columns of the per-phase command table, for the six HLPC command columns (CMD_*): loop
+# masks, then offsets (targets premultiplied by the gains where the loop is on, fixed rates
+# where it is off): command = sat(mask · K w + offset).
+CMD_MASK = slice(0, N_CMD)
+CMD_OFFSET = slice(N_CMD, 2 * N_CMD)
+# Columns of the per-row info table (uint8): next phase, reason, handback mode, abort latch.
+INFO_PHASE, INFO_REASON, INFO_HANDBACK, INFO_ABORT = range(4)
+# Columns of the per-row flag table (bool): commanding, then the three clock-update flags
+# (phase t0, engagement time, last update).
+FLAG_COMMANDING = 0
+FLAG_UPD = slice(1, 4)
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,10 +195,14 @@ class LandingParams:
         aborts: abort thresholds and timeouts.
         dls_target_h_m: DLS height target, m: the altitude loop aims this high above the
             conductor; below the legs-zone contact height, so contact happens at
-            ``kp_h (h_contact − dls_target_h_m)`` descent rate. Default 0.0 (the conductor).
+            ``kp_h (h_contact − dls_target_h_m)`` descent rate. Default 0.15 m (below the
+            0.215 m seat of the default geometry, so the drone keeps pressing until seated;
+            0.55 m slot mouth × kp_h 0.4 → ≈ 0.16 m/s at contact).
         descend_rate_m_s: TSLS DESCEND rate, m/s (<= hlpc.max_descent_m_s). Default 0.15.
         touchdown_push_m_s: downward setpoint in TOUCHDOWN, m/s (>= 0). Default 0.1.
         touchdown_hold_s: contact must hold this long for LANDED, s. Default 1.0.
+        touchdown_settled_rate_m_s: ... and the vertical rate be at most this (the drone sits
+            on the conductor rather than sinking through the slot), m/s. Default 0.05.
         climb_rate_m_s: CLIMB_OUT rate, m/s (<= hlpc.max_climb_m_s). Default 0.8.
         safe_height_m: CLIMB_OUT ends this high above the conductor, m. Default 3.0.
         climb_out_max_s: CLIMB_OUT ends after this long in any case (blind climb), s.
@@ -194,16 +213,17 @@ class LandingParams:
     hlpc: HLPCParams = field(default_factory=HLPCParams)
     gate: GateParams = field(default_factory=GateParams)
     aborts: AbortParams = field(default_factory=AbortParams)
-    dls_target_h_m: float = 0.0
+    dls_target_h_m: float = 0.15
     descend_rate_m_s: float = 0.15
     touchdown_push_m_s: float = 0.1
     touchdown_hold_s: float = 1.0
+    touchdown_settled_rate_m_s: float = 0.05
     climb_rate_m_s: float = 0.8
     safe_height_m: float = 3.0
     climb_out_max_s: float = 6.0
     handback_mode: HandbackMode = HandbackMode.LOITER
     phase_cmd: np.ndarray = field(init=False, repr=False, compare=False)
-    """(n_phases + 1, 12) command table per phase, columns CMD_PRE, CMD_MASK, CMD_POST
+    """(n_phases + 1, 12) command table per phase, columns CMD_MASK, CMD_OFFSET
     (derived; the last row serves out-of-range phase codes: all zero)."""
     window_rows: np.ndarray = field(init=False, repr=False, compare=False)
     """(W,) observation row of each window test: the phase one-hot block, then every window
@@ -216,20 +236,28 @@ class LandingParams:
     """(n_phases + 1,) bool, the companion streams setpoints in this phase (derived)."""
     phase_handback: np.ndarray = field(init=False, repr=False, compare=False)
     """(n_phases + 1,) uint8 HandbackMode requested in this phase (derived)."""
+    row_cmd: np.ndarray = field(init=False, repr=False, compare=False)
+    """(R, 12) the command-table row of each transition row's target phase (derived)."""
+    row_info: np.ndarray = field(init=False, repr=False, compare=False)
+    """(R, 4) uint8 per transition row, columns INFO_* (derived)."""
+    row_flags: np.ndarray = field(init=False, repr=False, compare=False)
+    """(R, 4) bool per transition row, columns FLAG_* (derived)."""
 
-    def __post_init__(self) -> None:  # noqa: PLR0915
+    def __post_init__(self) -> None:
         for name, cls in (("hlpc", HLPCParams), ("gate", GateParams), ("aborts", AbortParams)):
             if not isinstance(getattr(self, name), cls):
                 raise ParameterError(f"{name} must be a {cls.__name__}")
         set_ = object.__setattr__
-        set_(self, "dls_target_h_m", V.finite("dls_target_h_m", self.dls_target_h_m))
-        set_(self, "descend_rate_m_s", V.positive("descend_rate_m_s", self.descend_rate_m_s))
+        set_(self, "dls_target_h_m", chk.finite("dls_target_h_m", self.dls_target_h_m))
+        set_(self, "descend_rate_m_s", chk.positive("descend_rate_m_s", self.descend_rate_m_s))
         set_(self, "touchdown_push_m_s",
-             V.non_negative("touchdown_push_m_s", self.touchdown_push_m_s))
-        set_(self, "touchdown_hold_s", V.non_negative("touchdown_hold_s", self.touchdown_hold_s))
-        set_(self, "climb_rate_m_s", V.positive("climb_rate_m_s", self.climb_rate_m_s))
-        set_(self, "safe_height_m", V.positive("safe_height_m", self.safe_height_m))
-        set_(self, "climb_out_max_s", V.positive("climb_out_max_s", self.climb_out_max_s))
+             chk.non_negative("touchdown_push_m_s", self.touchdown_push_m_s))
+        set_(self, "touchdown_hold_s", chk.non_negative("touchdown_hold_s", self.touchdown_hold_s))
+        set_(self, "touchdown_settled_rate_m_s",
+             chk.limit("touchdown_settled_rate_m_s", self.touchdown_settled_rate_m_s))
+        set_(self, "climb_rate_m_s", chk.positive("climb_rate_m_s", self.climb_rate_m_s))
+        set_(self, "safe_height_m", chk.positive("safe_height_m", self.safe_height_m))
+        set_(self, "climb_out_max_s", chk.positive("climb_out_max_s", self.climb_out_max_s))
         try:
             set_(self, "handback_mode", HandbackMode(self.handback_mode))
         except ValueError as exc:
@@ -249,14 +277,16 @@ class LandingParams:
             raise ParameterError("safe_height_m must be above the gate zone (zone_h_max_m)")
 
         n = len(Phase) + 1                     # last slot: out-of-range phase codes
-        cmd = np.zeros((n, 12))
+        cmd = np.zeros((n, 2 * N_CMD))
         g = self.gate
 
         def row(ph: Phase, mask: tuple[float, float, float, float], vdn: float = 0.0,
                 y_t: float = 0.0, h_t: float = 0.0) -> None:
-            cmd[ph, CMD_PRE] = h.target_offset(y_t, h_t)[:, 0]
-            cmd[ph, CMD_MASK] = mask
-            cmd[ph, CMD_POST] = (0.0, 0.0, vdn, 0.0)
+            m_x, m_y, m_dn, m_r = mask                    # along, lateral, vertical, yaw
+            m = np.array([m_y, m_x, m_x, m_y, m_dn, m_r])
+            cmd[ph, CMD_MASK] = m
+            cmd[ph, CMD_OFFSET] = m * h.target_offset(y_t, h_t)
+            cmd[ph, N_CMD + CMD_DN] += (1.0 - m_dn) * vdn
 
         row(Phase.APPROACH, (1, 1, 1, 1), h_t=self.dls_target_h_m)
         row(Phase.ALIGN, (1, 1, 1, 1), y_t=g.target_y_m, h_t=g.target_h_m)
@@ -286,6 +316,7 @@ class LandingParams:
             Cond.TOUCHDOWN_PENDING: (OBS_T_PHASE, 0.0, self.touchdown_hold_s),
             Cond.CLIMB_PENDING: (OBS_T_PHASE, 0.0, self.climb_out_max_s),
             Cond.BELOW_SAFE: (OBS_H, self.safe_height_m - _BIG_M, _BIG_M),
+            Cond.TOUCHDOWN_SETTLED: (OBS_HR, 0.0, self.touchdown_settled_rate_m_s),
             Cond.CABLE_VALID: (OBS_VALID, 1.0, 0.5),
             Cond.PILOT_ABORT: (OBS_PILOT_ABORT, 1.0, 0.5),
             Cond.ENGAGE: (OBS_ENGAGE, 1.0, 0.5),
@@ -293,6 +324,8 @@ class LandingParams:
             Cond.LEGS: (OBS_LEGS, 1.0, 0.5),
             Cond.STRATEGY_DLS: (OBS_STRATEGY, float(Strategy.DLS), 0.5),
         })
+        fmax = float(np.finfo(np.float64).max)
+        spec.update({c: (i, 0.0, fmax) for i, c in enumerate(FINITE_CONDS)})
         windows = [(OBS_PHASE, float(ph), 0.5) for ph in Phase]
         windows.append((OBS_PHASE, len(Phase) - 0.5 + _BIG_M, _BIG_M))   # out-of-range code
         windows += [spec[c] for c in WINDOW_CONDS]
@@ -307,3 +340,22 @@ class LandingParams:
         handback = np.zeros(n, dtype=np.uint8)
         handback[Phase.HANDBACK] = int(self.handback_mode)
         set_(self, "phase_handback", _frozen(handback))
+
+        t = COMPILED
+        set_(self, "row_cmd", _frozen(cmd[t.target]))
+        info = np.zeros((len(t.target), 4), dtype=np.uint8)
+        info[:, INFO_PHASE] = t.target
+        info[:, INFO_REASON] = t.reason
+        info[:, INFO_HANDBACK] = handback[t.target]
+        info[:, INFO_ABORT] = t.abort_latch
+        set_(self, "row_info", _frozen(info))
+        flags = np.stack([commanding[t.target], t.changes, t.from_idle,
+                          np.ones(len(t.target), dtype=bool)], axis=1)
+        set_(self, "row_flags", _frozen(flags))
+
+    def phase_timeout_s(self, phase: Phase | int) -> float:
+        """PHASE_TIMEOUT limit of ``phase``, s (inf for phases without one)."""
+        a = self.aborts
+        return {Phase.APPROACH: a.approach_timeout_s, Phase.ALIGN: a.align_timeout_s,
+                Phase.GATE: a.gate_timeout_s, Phase.DESCEND: a.descend_timeout_s,
+                Phase.TOUCHDOWN: a.touchdown_timeout_s}.get(Phase(int(phase)), float("inf"))

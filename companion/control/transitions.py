@@ -12,7 +12,8 @@ current phase, then every :class:`Cond`. The number of unmet requirements of row
 linear in it (``1 − Σ_{p∈sources} onehot_p`` for the phase, ``1 − C_k`` per "true" literal,
 ``C_k`` per "false" one), and exactly one phase row is 1, so every constant can ride on
 the phase block: ``key = coef @ matrix`` with ``key_r = R · unmet_r + r``, and the first
-matching row is ``argmin(key)`` — one matrix product for the whole table. The thresholds
+matching row is ``min(key)`` itself (keys of unmatched rows are >= R) — one matrix product
+and one reduction for the whole table. The thresholds
 behind each condition are fields of :class:`companion.control.params.LandingParams`, named
 in the docstrings below. :func:`table_markdown` renders the table for the docs.
 """
@@ -26,17 +27,17 @@ import numpy as np
 
 from companion.control.phases import Phase, Reason
 
-__all__ = ["ACTIVE", "FLYING", "GATE_CONDS", "HELD_CONDS", "N_PHASE_ROWS", "TRANSITIONS",
-           "WINDOW_CONDS", "CompiledTable", "Cond", "Lit", "Transition", "compile_table", "no",
-           "table_markdown"]
+__all__ = ["ACTIVE", "COMPILED", "FINITE_CONDS", "FLYING", "GATE_CONDS", "HELD_CONDS",
+           "N_PHASE_ROWS", "TRANSITIONS", "WINDOW_CONDS", "CompiledTable", "Cond", "Lit",
+           "Transition", "compile_table", "no", "table_markdown"]
 
 
 class Cond(IntEnum):
     """Atomic conditions the table refers to.
 
-    All but the last ten are "window" tests ``|value − centre| <= half`` on one observation
-    row, evaluated together (NaN is never inside; booleans are windows around 1 or 0). The
-    last ten are computed: INPUT_OK and the per-check gate timers.
+    All but the last nine are "window" tests ``|value − centre| <= half`` on one observation
+    row, evaluated together (NaN is never inside; booleans are windows around 1 or 0;
+    finiteness is ``|value| <= float max``). The last nine are the per-check gate timers.
     """
 
     GATE_Y_ZONE = 0
@@ -99,26 +100,39 @@ class Cond(IntEnum):
     """``obs.cable_in_legs_zone``."""
     STRATEGY_DLS = 29
     """The trajectory flies the direct strategy."""
-    INPUT_OK = 30
-    """Every float observation except ``cable_age_s`` is finite."""
-    HELD_Y_ZONE = 31
+    TOUCHDOWN_SETTLED = 30
+    """|ḣ| <= touchdown_settled_rate_m_s (seated: no longer sinking into the slot)."""
+    FINITE_Y = 31
+    """``obs.y_m`` is finite (likewise for the nine float fields below)."""
+    FINITE_H = 32
+    FINITE_YAW_ERR = 33
+    FINITE_X_RATE = 34
+    FINITE_Y_RATE = 35
+    FINITE_H_RATE = 36
+    FINITE_YAW_RATE = 37
+    FINITE_ROLL = 38
+    FINITE_ROLL_RATE = 39
+    FINITE_PILOT_X = 40
+    HELD_Y_ZONE = 41
     """In GATE, GATE_Y_ZONE has held continuously for gate.hold_s (likewise below)."""
-    HELD_H_ZONE = 32
-    HELD_Y_RATE = 33
-    HELD_H_RATE = 34
-    HELD_ALONG_RATE = 35
-    HELD_ROLL = 36
-    HELD_ROLL_RATE = 37
-    HELD_YAW_ERR = 38
-    HELD_YAW_RATE = 39
+    HELD_H_ZONE = 42
+    HELD_Y_RATE = 43
+    HELD_H_RATE = 44
+    HELD_ALONG_RATE = 45
+    HELD_ROLL = 46
+    HELD_ROLL_RATE = 47
+    HELD_YAW_ERR = 48
+    HELD_YAW_RATE = 49
 
 
-WINDOW_CONDS = tuple(c for c in Cond if c < Cond.INPUT_OK)
+WINDOW_CONDS = tuple(c for c in Cond if c < Cond.HELD_Y_ZONE)
 """Conditions computed as ``|value − centre| <= half``, in matrix order."""
 GATE_CONDS = tuple(c for c in Cond if c <= Cond.GATE_YAW_RATE)
 """The gate checks (same order as :class:`~companion.control.phases.GateCheck`)."""
 HELD_CONDS = tuple(c for c in Cond if c >= Cond.HELD_Y_ZONE)
 """The gate timers (same order)."""
+FINITE_CONDS = tuple(c for c in Cond if Cond.FINITE_Y <= c <= Cond.FINITE_PILOT_X)
+"""Finiteness of the ten float observations that must be finite (INPUT_OK is all of them)."""
 N_PHASE_ROWS = len(Phase) + 1
 """The condition matrix starts with a one-hot block of the current phase (the last row:
 an out-of-range code); Cond c is matrix row ``N_PHASE_ROWS + c``."""
@@ -163,13 +177,14 @@ def _row(sources: Phase | frozenset[Phase], when: tuple[Cond | Lit, ...], target
 
 
 C = Cond
-_ENGAGE_OK = (C.ENGAGE, C.INPUT_OK, C.CABLE_VALID, C.FRESH, no(C.CONTACT), no(C.PILOT_ABORT))
+_INPUT_OK = FINITE_CONDS
+_ENGAGE_OK = (C.ENGAGE, *_INPUT_OK, C.CABLE_VALID, C.FRESH, no(C.CONTACT), no(C.PILOT_ABORT))
 
 TRANSITIONS: tuple[Transition, ...] = (
     # --- aborts, highest priority first --------------------------------------------------
     _row(ACTIVE, (C.PILOT_ABORT,), P.ABORT, Reason.PILOT_ABORT),
     _row(FLYING, (no(C.CABLE_VALID),), P.ABORT, Reason.CABLE_LOST),
-    _row(ACTIVE, (no(C.INPUT_OK),), P.ABORT, Reason.INVALID_INPUT),
+    *(_row(ACTIVE, (no(c),), P.ABORT, Reason.INVALID_INPUT) for c in _INPUT_OK),
     _row(FLYING, (C.CONTACT, no(C.LEGS)), P.ABORT, Reason.CAGE_STRIKE),
     # --- contact -------------------------------------------------------------------------
     _row(FLYING, (C.CONTACT, C.LEGS), P.TOUCHDOWN, Reason.LEGS_CONTACT),
@@ -192,10 +207,11 @@ TRANSITIONS: tuple[Transition, ...] = (
     _row(P.GATE, HELD_CONDS, P.DESCEND, Reason.GATE_PASSED),
     _row(P.GATE, (no(C.GATE_Y_ZONE),), P.ALIGN, Reason.ZONE_LEFT),
     _row(P.GATE, (no(C.GATE_H_ZONE),), P.ALIGN, Reason.ZONE_LEFT),
-    _row(P.TOUCHDOWN, (no(C.TOUCHDOWN_PENDING),), P.LANDED, Reason.TOUCHDOWN_COMPLETE),
+    _row(P.TOUCHDOWN, (no(C.TOUCHDOWN_PENDING), C.TOUCHDOWN_SETTLED), P.LANDED,
+         Reason.TOUCHDOWN_COMPLETE),
     # --- abort sequence ------------------------------------------------------------------
     _row(P.ABORT, (), P.CLIMB_OUT, Reason.CLIMB_OUT_STARTED),
-    _row(P.CLIMB_OUT, (C.CABLE_VALID, C.FRESH, C.INPUT_OK, no(C.BELOW_SAFE)), P.HANDBACK,
+    _row(P.CLIMB_OUT, (C.CABLE_VALID, C.FRESH, *_INPUT_OK, no(C.BELOW_SAFE)), P.HANDBACK,
          Reason.SAFE_HEIGHT_REACHED),
     _row(P.CLIMB_OUT, (no(C.CLIMB_PENDING),), P.HANDBACK, Reason.CLIMB_OUT_TIMEOUT),
     # --- engagement ----------------------------------------------------------------------
@@ -209,14 +225,21 @@ class CompiledTable(NamedTuple):
     """The table as arrays (R rows = table rows, one stay row per phase, one invalid row).
 
     Attributes:
-        coef: (R, N_PHASE_ROWS + K) float; ``coef @ matrix`` is ``R · unmet + r`` per row.
+        coef: (R, N_PHASE_ROWS + K) float32; ``coef @ matrix`` is ``R · unmet + r`` per row,
+            so the smallest key over the rows is the index of the first matching row.
         target: (R,) uint8 next phase.
         reason: (R,) uint8 reason code.
+        changes: (R,) bool, the row is a transition (not a stay row).
+        abort_latch: (R,) uint8, the reason for rows that enter ABORT, else 0.
+        from_idle: (R,) bool, the row applies only in IDLE.
     """
 
     coef: np.ndarray
     target: np.ndarray
     reason: np.ndarray
+    changes: np.ndarray
+    abort_latch: np.ndarray
+    from_idle: np.ndarray
 
 
 def compile_table(rows: tuple[Transition, ...] = TRANSITIONS) -> CompiledTable:
@@ -234,20 +257,59 @@ def compile_table(rows: tuple[Transition, ...] = TRANSITIONS) -> CompiledTable:
         coef[j, :n_ph] = n_r * (n_true + np.where(in_src, 0.0, 1.0)) + j
     coef[-1, :n_ph] = n_r + n_r - 1                 # invalid row: only for the invalid code
     coef[-1, n_ph - 1] = n_r - 1
+    # Keys are small integers (< 2^24): exact in float32, the matrix product runs in single
+    # precision. Unmet requirements >= 1 give keys >= R, so the minimum key *is* the row.
+    coef = coef.astype(np.float32)
     target = np.array([int(r.target) for r in all_rows] + [int(P.ABORT)], dtype=np.uint8)
     reason = np.array([int(r.reason) for r in all_rows] + [int(Reason.INVALID_STATE)],
                       dtype=np.uint8)
-    for a in (coef, target, reason):
+    changes = reason != int(Reason.NONE)
+    abort_latch = np.where(target == int(P.ABORT), reason, 0).astype(np.uint8)
+    from_idle = np.array([r.sources == {P.IDLE} for r in all_rows] + [False])
+    for a in (coef, target, reason, changes, abort_latch, from_idle):
         a.setflags(write=False)
-    return CompiledTable(coef, target, reason)
+    return CompiledTable(coef, target, reason, changes, abort_latch, from_idle)
+
+
+COMPILED = compile_table()
+"""The compiled :data:`TRANSITIONS` (what ``step`` uses)."""
+
+
+def _describe(lits: tuple[Lit, ...]) -> str:
+    """Literals as text, with the finiteness and gate-timer families abbreviated."""
+    parts, seen = [], set(lits)
+    for family, name in ((FINITE_CONDS, "INPUT_OK"), (HELD_CONDS, "GATE_HELD")):
+        fam = {Lit(c) for c in family}
+        if fam <= seen:
+            seen -= fam
+            parts.append(name)
+    parts += [str(lit) for lit in lits if lit in seen]
+    return " and ".join(parts) or "always"
 
 
 def table_markdown(rows: tuple[Transition, ...] = TRANSITIONS) -> str:
-    """The table as Markdown, in priority order (for docs and the panel's help page)."""
-    lines = ["| # | from | when (all of) | to | reason |", "| --- | --- | --- | --- | --- |"]
-    for i, r in enumerate(rows, 1):
+    """The table as Markdown, in priority order (for docs and the panel's help page).
+
+    Consecutive rows with the same sources, target and reason are shown as one line with
+    their conditions joined by "or"; INPUT_OK stands for every FINITE_* and GATE_HELD for
+    every HELD_* condition.
+    """
+    lines = ["| # | from | when | to | reason |", "| --- | --- | --- | --- | --- |"]
+    groups: list[list[Transition]] = []
+    for r in rows:
+        if groups and (groups[-1][0].sources, groups[-1][0].target, groups[-1][0].reason) == (
+                r.sources, r.target, r.reason):
+            groups[-1].append(r)
+        else:
+            groups.append([r])
+    for i, grp in enumerate(groups, 1):
+        r = grp[0]
         src = ", ".join(p.name for p in sorted(r.sources))
-        when = " and ".join(str(lit) for lit in r.when) or "always"
+        if all(len(g.when) == 1 and g.when[0] == no(g.when[0].cond) for g in grp) and {
+                g.when[0].cond for g in grp} == set(FINITE_CONDS):
+            when = "not INPUT_OK"
+        else:
+            when = " or ".join(_describe(g.when) for g in grp)
         lines.append(f"| {i} | {src} | {when} | {r.target.name} | {r.reason.name} |")
     lines.append("| – | any | no row above matches | same phase | NONE |")
     lines.append("| – | out-of-range code | always | ABORT | INVALID_STATE |")

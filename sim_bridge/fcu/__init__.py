@@ -7,7 +7,9 @@
 * ``guided`` — SET_POSITION_TARGET_LOCAL_NED validation and frames.
 * ``autopilot`` — the flight logic: arming, modes, take-off, GUIDED, landing.
 * ``telemetry`` / ``streams`` — outgoing messages and per-link intervals.
-* ``endpoint`` — ``FcuEndpoint``: bytes in → actions; state → bytes out.
+* ``commands`` — the COMMAND_LONG / COMMAND_INT handler table.
+* ``endpoint`` — ``FcuEndpoint``: bytes in → actions; state → bytes out; routing.
+* ``state`` — the shared types (snapshot in, demand out, result codes, events).
 
 Nothing in this package does I/O or reads a clock; the shell (``sim_bridge.server``)
 moves bytes and the world (``sim_bridge.world``) supplies the vehicle state and time.

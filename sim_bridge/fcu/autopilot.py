@@ -39,14 +39,21 @@ What is modelled, after ArduCopter 4.5 (file names are ArduCopter's):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from enum import Enum
 
 from sim_bridge.fcu.guided import GuidedTarget, TargetKind
 from sim_bridge.fcu.modes import MODE_TABLE, CopterMode
 from sim_bridge.fcu.params import ParamStore
 from sim_bridge.fcu.rc import RcInput
-from sim_bridge.fcu.state import DemandKind, FlightDemand, Vec3, VehicleSnapshot
+from sim_bridge.fcu.state import (
+    DemandKind,
+    Event,
+    FlightDemand,
+    MavResult,
+    Severity,
+    Vec3,
+    VehicleSnapshot,
+)
 
 __all__ = ["Autopilot", "Event", "MavResult", "Severity"]
 
@@ -59,38 +66,10 @@ TAKEOFF_DONE_M = 0.1
 RTL_ARRIVE_M = 1.0
 FORCE_MAGIC = 21196.0
 
-
-class MavResult:
-    """``MAV_RESULT`` values."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-    IN_PROGRESS = 5
-
-
-class Severity:
-    """``MAV_SEVERITY`` values."""
-
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
-
-
-@dataclass(frozen=True, slots=True)
-class Event:
-    """Something that happened, for the sim's own log (``name`` is a stable event name)."""
-
-    name: str
-    t_s: float
-    detail: dict[str, object]
+LLFC_FALLBACK = {"WPNAV_SPEED": 1000.0, "WPNAV_SPEED_UP": 250.0, "ATC_SLEW_YAW": 6000.0,
+                 "ATC_ANG_YAW_P": 4.5}
+"""ArduPilot defaults of the low-level controller's parameters the flight logic reads; the
+world adds the real ones (``World`` registers the LLFC's parameters)."""
 
 
 class _YawMode(Enum):
@@ -153,6 +132,10 @@ class Autopilot:
 
     # ---- helpers -----------------------------------------------------------------------
 
+    def _pp(self, name: str) -> float:
+        """A low-level controller parameter (ArduPilot default if not registered)."""
+        return self.p.get(name, LLFC_FALLBACK[name])
+
     def _text(self, severity: int, text: str) -> None:
         self.outbox.append((severity, text[:50]))
 
@@ -197,6 +180,21 @@ class Autopilot:
         """Move home (the endpoint broadcasts HOME_POSITION on the ``home_set`` event)."""
         self.home_ned_m = tuple(float(v) for v in pos_ned_m)  # type: ignore[assignment]
         self._event("fcu.home_set", pos_ned_m=self.home_ned_m)
+
+    def start_in_flight(self, snap: VehicleSnapshot) -> None:
+        """Begin armed and flying in GUIDED, holding ``snap``'s position (a scenario start;
+        home and the EKF origin at the ground point below, GPS already locked)."""
+        self._t = snap.t_s
+        self.gps_locked = True
+        self.set_home((snap.pos_ned_m[0], snap.pos_ned_m[1], 0.0))
+        self.mode = CopterMode.GUIDED
+        self.armed = True
+        self.land_complete = False
+        self.auto_armed = True
+        self._hold_pos = snap.pos_ned_m
+        self.target = GuidedTarget(TargetKind.POSITION, snap.pos_ned_m, None, None, None)
+        self.target_t_s = snap.t_s
+        self._event("fcu.started_in_flight", pos_ned_m=snap.pos_ned_m)
 
     # ---- pre-arm / arming --------------------------------------------------------------
 
@@ -431,7 +429,7 @@ class Autopilot:
             rate = self.target.yaw_rate_rad_s if self.target is not None else None
             return 0.0 if rate is None else rate
         if mode is _YawMode.DEFAULT and vel_ned is not None and self.p["WP_YAW_BEHAVIOR"]:
-            if math.hypot(vel_ned[0], vel_ned[1]) > 0.05 * self.p["WPNAV_SPEED"] / 100.0:
+            if math.hypot(vel_ned[0], vel_ned[1]) > 0.05 * self._pp("WPNAV_SPEED") / 100.0:
                 return self._yaw_towards(snap, math.atan2(vel_ned[1], vel_ned[0]))
             return 0.0
         if mode is _YawMode.ANGLE:
@@ -439,8 +437,8 @@ class Autopilot:
         return 0.0
 
     def _yaw_towards(self, snap: VehicleSnapshot, yaw_target: float) -> float:
-        slew = math.radians(self.p.get("ATC_SLEW_YAW", 6000.0) / 100.0)
-        gain = self.p.get("ATC_ANG_YAW_P", 4.5)
+        slew = math.radians(self._pp("ATC_SLEW_YAW") / 100.0)
+        gain = self._pp("ATC_ANG_YAW_P")
         err = _wrap(yaw_target - snap.yaw_rad)
         return min(max(gain * err, -slew), slew)
 
@@ -479,7 +477,7 @@ class Autopilot:
         t = snap.t_s
         if self._takeoff is not None:
             t0, z_target, start = self._takeoff
-            z = max(z_target, start[2] - self.p["WPNAV_SPEED_UP"] / 100.0 * (t - t0))
+            z = max(z_target, start[2] - self._pp("WPNAV_SPEED_UP") / 100.0 * (t - t0))
             if snap.pos_ned_m[2] <= z_target + TAKEOFF_DONE_M:
                 self._takeoff = None
                 self.target = GuidedTarget(TargetKind.POSITION, (start[0], start[1],

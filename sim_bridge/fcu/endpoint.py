@@ -17,57 +17,55 @@ for unknown ones. Heartbeats and anything else from other systems are never take
 commands; messages addressed to another system are ignored. STATUSTEXT, PARAM_VALUE
 after a set, HOME_POSITION after a change and HEARTBEAT after a mode or arming change
 go to every link at once.
+
+Routing (ArduPilot's ``MAVLink_routing``): a message from another system or component is
+forwarded, bytes unchanged, to the other links — broadcasts (no target, or target 0) to
+all of them, targeted messages to the links where the target has been seen. So a ground
+station's heartbeats show up on the companion's link, as they do on a real autopilot.
 """
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim_bridge.fcu.autopilot import FORCE_MAGIC, Autopilot, Event, MavResult, Severity
+from sim_bridge.fcu.autopilot import Autopilot, Event, MavResult, Severity
+from sim_bridge.fcu.commands import COMMANDS, Command, set_mode
 from sim_bridge.fcu.guided import Rejection, decode_position_target
 from sim_bridge.fcu.modes import CopterMode
 from sim_bridge.fcu.params import ParamStore, SetOutcome
 from sim_bridge.fcu.rc import manual_control_pwm
 from sim_bridge.fcu.state import FlightDemand, VehicleSnapshot, resting_snapshot
-from sim_bridge.fcu.streams import Scheduler, rate_from_interval_us
+from sim_bridge.fcu.streams import SR_STREAM_IDS, Scheduler
 from sim_bridge.fcu.telemetry import GeoOrigin, Telemetry, WindEstimate
 from sim_bridge.fcu.wire import Codec
 from sim_bridge.fcu.wire import mavlink as mav
 
-__all__ = ["Command", "FcuEndpoint", "Link"]
+__all__ = ["FcuEndpoint", "Link"]
 
 SYSTEM_ID = 1
 COMPONENT_ID = 1
-MAX_CMD_ID = 65535
-MAX_MSG_ID = 16_777_215
+FTP_ACK = 128
+FTP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 7
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, eq=False)
 class Link:
     """One peer: its codec, its message intervals, its pending output."""
 
     name: str
     codec: Codec
     scheduler: Scheduler
-    out: bytearray = field(default_factory=bytearray)
+    out: list[bytes] = field(default_factory=list)
+    """Pending frames, whole."""
     peers: set[tuple[int, int]] = field(default_factory=set)
     """(sysid, compid) seen on this link."""
     params_pending: list[int] = field(default_factory=list)
-
-
-@dataclass(frozen=True, slots=True)
-class Command:
-    """COMMAND_LONG and COMMAND_INT, normalised (params 5-7 float; x, y raw for INT)."""
-
-    command: int
-    params: tuple[float, float, float, float, float, float, float]
-    is_int: bool
-    frame: int
-    src: tuple[int, int]
+    rx_types: Counter[str] = field(default_factory=Counter)
+    """Messages received, by type (commands as COMMAND_LONG:<id>)."""
 
 
 class FcuEndpoint:
@@ -101,28 +99,19 @@ class FcuEndpoint:
             "TIMESYNC": self._on_timesync,
             "MISSION_REQUEST_LIST": self._on_mission_request_list,
             "AUTOPILOT_VERSION_REQUEST": self._on_autopilot_version_request,
-        }
-        self._commands: dict[int, Callable[[Link, Command], int]] = {
-            mav.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
-            mav.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
-            mav.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
-            mav.MAV_CMD_NAV_LAND: self._cmd_mode(CopterMode.LAND),
-            mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._cmd_mode(CopterMode.RTL),
-            mav.MAV_CMD_NAV_LOITER_UNLIM: self._cmd_mode(CopterMode.LOITER),
-            mav.MAV_CMD_CONDITION_YAW: self._cmd_condition_yaw,
-            mav.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
-            mav.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
-            mav.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
-            mav.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
-            mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
-            mav.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
 
     # ---- links -------------------------------------------------------------------------
 
     def open_link(self, name: str) -> Link:
-        """A new peer; it gets HEARTBEAT at 1 Hz and nothing else until it asks."""
+        """A new peer: HEARTBEAT at 1 Hz, the ``SR0_*`` stream groups (0 by default:
+        nothing else until it asks)."""
         link = Link(name, Codec(SYSTEM_ID, COMPONENT_ID), Scheduler(self.telemetry.supported))
+        for group, stream_id in SR_STREAM_IDS.items():
+            rate = self.params[f"SR0_{group}"]
+            if rate > 0:
+                link.scheduler.set_stream(stream_id, rate, self.snapshot.t_s)
         self.links.append(link)
         return link
 
@@ -134,12 +123,16 @@ class FcuEndpoint:
     def data_to_send(self, link: Link) -> bytes:
         """The bytes waiting for ``link`` (and clears them)."""
         self._drain_params(link)
-        data = bytes(link.out)
-        link.out.clear()
-        return data
+        return b"".join(self.frames_to_send(link))
+
+    def frames_to_send(self, link: Link) -> list[bytes]:
+        """The frames waiting for ``link``, one bytes object each (and clears them)."""
+        self._drain_params(link)
+        frames, link.out = link.out, []
+        return frames
 
     def _send(self, link: Link, msg: Any) -> None:
-        link.out += link.codec.encode(msg)
+        link.out.append(link.codec.encode(msg))
 
     def _broadcast(self, msg: Any) -> None:
         for link in self.links:
@@ -198,7 +191,10 @@ class FcuEndpoint:
         for msg in link.codec.decode(data):
             src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
             link.peers.add(src)
-            handler = self._handlers.get(msg.get_type())
+            self._route(link, msg, src)
+            kind = msg.get_type()
+            link.rx_types[f"{kind}:{msg.command}" if kind.startswith("COMMAND_") else kind] += 1
+            handler = self._handlers.get(kind)
             if handler is None:
                 self.counters["msg_unhandled"] += 1
                 continue
@@ -210,6 +206,22 @@ class FcuEndpoint:
                 self.events.append(Event("fcu.input_error", self.snapshot.t_s,
                                          {"msg": msg.get_type(), "error": repr(exc)}))
         self._flush_autopilot()
+
+    def _route(self, link: Link, msg: Any, src: tuple[int, int]) -> None:
+        if src == (SYSTEM_ID, COMPONENT_ID) or len(self.links) < 2:
+            return
+        ts = getattr(msg, "target_system", getattr(msg, "target", 0))
+        tc = getattr(msg, "target_component", 0)
+        ts, tc = int(ts), int(tc)
+        if ts == SYSTEM_ID and tc in (0, COMPONENT_ID):
+            return  # for the autopilot itself
+        raw = bytes(msg.get_msgbuf())
+        for other in self.links:
+            if other is link:
+                continue
+            if ts == 0 or any(s == ts and (tc == 0 or c == tc) for s, c in other.peers):
+                other.out.append(raw)
+                self.counters["routed"] += 1
 
     def _for_us(self, msg: Any, *, component: bool = True) -> bool:
         """Addressed to this vehicle (0 = broadcast); counts the rest."""
@@ -317,122 +329,21 @@ class FcuEndpoint:
                                     True, int(msg.frame), src))
 
     def _command(self, link: Link, cmd: Command) -> None:
-        handler = self._commands.get(cmd.command)
+        handler = COMMANDS.get(cmd.command)
         if handler is None:
             self.counters["cmd_unsupported"] += 1
             result = MavResult.UNSUPPORTED
         else:
-            result = handler(link, cmd)
+            result = handler(self, link, cmd)
             if result != MavResult.ACCEPTED:
                 self.counters[f"cmd_{cmd.command}_result_{result}"] += 1
         self._ack(link, cmd.command, result, cmd.src)
-
-    def _cmd_arm_disarm(self, link: Link, cmd: Command) -> int:
-        p1, p2 = cmd.params[0], cmd.params[1]
-        force = p2 == FORCE_MAGIC
-        if p1 == 1.0:
-            return self.autopilot.request_arm(self.snapshot, force=force)
-        if p1 == 0.0:
-            return self.autopilot.request_disarm(self.snapshot, force=force)
-        return MavResult.UNSUPPORTED
-
-    def _set_mode(self, base_mode: float, custom_mode: float) -> int:
-        if not (math.isfinite(base_mode) and math.isfinite(custom_mode)):
-            return MavResult.DENIED
-        if custom_mode != int(custom_mode) or not 0 <= custom_mode <= 2**32 - 1:
-            return MavResult.DENIED
-        if not int(base_mode) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return MavResult.FAILED
-        ok = self.autopilot.request_mode(int(custom_mode), self.snapshot)
-        return MavResult.ACCEPTED if ok else MavResult.FAILED
-
-    def _cmd_set_mode(self, link: Link, cmd: Command) -> int:
-        return self._set_mode(cmd.params[0], cmd.params[1])
-
-    def _cmd_mode(self, mode: CopterMode) -> Callable[[Link, Command], int]:
-        def handler(link: Link, cmd: Command) -> int:
-            ok = self.autopilot.request_mode(int(mode), self.snapshot)
-            return MavResult.ACCEPTED if ok else MavResult.FAILED
-        return handler
-
-    def _cmd_takeoff(self, link: Link, cmd: Command) -> int:
-        return self.autopilot.request_takeoff(cmd.params[6], self.snapshot)
-
-    def _cmd_condition_yaw(self, link: Link, cmd: Command) -> int:
-        angle, _, direction, relative = cmd.params[:4]
-        if self.autopilot.mode is not CopterMode.GUIDED:
-            return MavResult.FAILED
-        if not all(math.isfinite(v) for v in (angle, direction, relative)) or abs(angle) > 360:
-            return MavResult.DENIED
-        yaw = math.radians(angle)
-        if relative:
-            yaw = self.snapshot.yaw_rad + (yaw if direction >= 0 else -yaw)
-        self.autopilot.set_yaw_target(yaw)
-        return MavResult.ACCEPTED
-
-    def _cmd_set_home(self, link: Link, cmd: Command) -> int:
-        if cmd.params[0] == 1.0:
-            self.autopilot.set_home(self.snapshot.pos_ned_m)
-            return MavResult.ACCEPTED
-        return MavResult.UNSUPPORTED
-
-    @staticmethod
-    def _msg_id(value: float) -> int | None:
-        if not math.isfinite(value) or value != int(value) or not 0 <= value <= MAX_MSG_ID:
-            return None
-        return int(value)
-
-    def _cmd_set_message_interval(self, link: Link, cmd: Command) -> int:
-        msg_id = self._msg_id(cmd.params[0])
-        interval_us = cmd.params[1]
-        if msg_id is None or not math.isfinite(interval_us):
-            return MavResult.DENIED
-        t = self.snapshot.t_s
-        sched = link.scheduler
-        if interval_us == -1:
-            ok = sched.set_interval(msg_id, None, t)
-        elif interval_us == 0:
-            ok = sched.set_default(msg_id, t)
-        elif interval_us > 0:
-            ok = sched.set_interval(msg_id, rate_from_interval_us(interval_us), t)
-        else:
-            return MavResult.DENIED
-        return MavResult.ACCEPTED if ok else MavResult.FAILED
-
-    def _cmd_get_message_interval(self, link: Link, cmd: Command) -> int:
-        msg_id = self._msg_id(cmd.params[0])
-        if msg_id is None:
-            return MavResult.DENIED
-        self._send(link, self.telemetry.factory.message_interval_encode(
-            msg_id, link.scheduler.interval_us(msg_id)))
-        return MavResult.ACCEPTED
-
-    def _cmd_request_message(self, link: Link, cmd: Command) -> int:
-        msg_id = self._msg_id(cmd.params[0])
-        if msg_id is None:
-            return MavResult.DENIED
-        msg = self.telemetry.build(msg_id)
-        if msg is None:
-            return MavResult.FAILED
-        self._send(link, msg)
-        return MavResult.ACCEPTED
-
-    def _cmd_request_capabilities(self, link: Link, cmd: Command) -> int:
-        self._send(link, self.telemetry.autopilot_version(self.snapshot))
-        return MavResult.ACCEPTED
-
-    def _cmd_get_home(self, link: Link, cmd: Command) -> int:
-        msg = self.telemetry.home_position(self.snapshot)
-        if msg is None:
-            return MavResult.FAILED
-        self._send(link, msg)
-        return MavResult.ACCEPTED
 
     def _on_set_mode(self, link: Link, msg: Any) -> None:
         src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
         if not self._for_us(msg, component=False):
             return
-        result = self._set_mode(float(msg.base_mode), float(msg.custom_mode))
+        result = set_mode(self, float(msg.base_mode), float(msg.custom_mode))
         if result != MavResult.ACCEPTED:
             self.counters["set_mode_refused"] += 1
         self._ack(link, mav.MAVLINK_MSG_ID_SET_MODE, result, src)
@@ -509,6 +420,26 @@ class FcuEndpoint:
             return
         now_ns = int(self.snapshot.t_s * 1e9)
         self._send(link, self.telemetry.factory.timesync_encode(now_ns, int(msg.ts1)))
+
+    def _on_ftp(self, link: Link, msg: Any) -> None:
+        """MAVLink FTP is not offered: NAK every request (UnknownCommand) so that clients
+        such as MAVProxy fall back to the parameter protocol at once."""
+        if int(msg.target_system) not in (0, SYSTEM_ID):
+            self.counters["msg_other_target"] += 1
+            return
+        req = bytes(msg.payload)
+        seq = int.from_bytes(req[0:2], "little")
+        session, opcode = req[2], req[3]
+        if opcode in (FTP_NAK, FTP_ACK):
+            return
+        self.counters["ftp_refused"] += 1
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2], reply[3], reply[4], reply[5] = session, FTP_NAK, 1, opcode
+        reply[12] = FTP_ERR_UNKNOWN_COMMAND
+        src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        self._send(link, self.telemetry.factory.file_transfer_protocol_encode(
+            0, src[0], src[1], list(reply)))
 
     def _on_mission_request_list(self, link: Link, msg: Any) -> None:
         if not self._for_us(msg):

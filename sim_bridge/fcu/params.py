@@ -195,6 +195,17 @@ def _rc_specs() -> list[ParamSpec]:
     return out
 
 
+SR_GROUPS = ("RAW_SENS", "EXT_STAT", "RC_CHAN", "RAW_CTRL", "POSITION", "EXTRA1", "EXTRA2",
+             "EXTRA3", "PARAMS", "ADSB")
+"""``SRx_*`` stream-rate groups, in ArduPilot's order."""
+
+
+def _sr_specs() -> list[ParamSpec]:
+    return [ParamSpec(f"SR0_{g}", 0, I16, 0, 50, "Hz",
+                      f"default {g} stream rate of a new link (0: nothing until asked)")
+            for g in SR_GROUPS]
+
+
 def copter_param_specs() -> list[ParamSpec]:
     """ArduCopter parameters the fake FCU implements (defaults as ArduCopter 4.5 / SITL).
 
@@ -313,4 +324,4 @@ def copter_param_specs() -> list[ParamSpec]:
         ParamSpec("SIM_LIDAR_RATE", 15.0, F, 10.0, 20.0, "Hz",
                   "cable-pose scan rate (set on the command line)", read_only=True),
     ]
-    return specs + _rc_specs()
+    return specs + _rc_specs() + _sr_specs()

@@ -4,7 +4,8 @@
 EKF frame (NED from the EKF origin, which is where the centre of mass was at boot).
 ``FlightDemand`` is what the FCU asks of the low-level flight controller; its
 ``DemandKind`` codes equal the physics core's ``LLFCMode`` codes on purpose (the world
-checks it), so the mapping is the identity.
+checks it), so the mapping is the identity. ``MavResult`` and ``Severity`` are the
+MAVLink enums the FCU answers with; ``Event`` is one entry of the sim's own log.
 """
 
 from __future__ import annotations
@@ -12,9 +13,43 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-__all__ = ["DemandKind", "FlightDemand", "Vec3", "VehicleSnapshot"]
+__all__ = ["DemandKind", "Event", "FlightDemand", "MavResult", "Severity", "Vec3",
+           "VehicleSnapshot"]
 
 Vec3 = tuple[float, float, float]
+
+
+class MavResult:
+    """``MAV_RESULT`` values."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+
+
+class Severity:
+    """``MAV_SEVERITY`` values."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something that happened, for the sim's own log (``name`` is a stable event name)."""
+
+    name: str
+    t_s: float
+    detail: dict[str, object]
 
 
 class DemandKind(IntEnum):

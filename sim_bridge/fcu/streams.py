@@ -42,6 +42,20 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 }
 
 
+SR_STREAM_IDS: dict[str, int] = {
+    "RAW_SENS": mav.MAV_DATA_STREAM_RAW_SENSORS,
+    "EXT_STAT": mav.MAV_DATA_STREAM_EXTENDED_STATUS,
+    "RC_CHAN": mav.MAV_DATA_STREAM_RC_CHANNELS,
+    "RAW_CTRL": mav.MAV_DATA_STREAM_RAW_CONTROLLER,
+    "POSITION": mav.MAV_DATA_STREAM_POSITION,
+    "EXTRA1": mav.MAV_DATA_STREAM_EXTRA1,
+    "EXTRA2": mav.MAV_DATA_STREAM_EXTRA2,
+    "EXTRA3": mav.MAV_DATA_STREAM_EXTRA3,
+}
+"""``SRx_<group>`` parameter suffix → REQUEST_DATA_STREAM id (PARAMS and ADSB stream
+nothing here)."""
+
+
 class Scheduler:
     """Which messages are due on one link."""
 

@@ -165,7 +165,8 @@ class Telemetry:
                                              int(ap.mode), status, 3)
 
     def sys_status(self, snap: VehicleSnapshot) -> Any:
-        health = _SENSORS
+        # ArduPilot reports the fence healthy whenever it is not breached, present or not
+        health = _SENSORS | mav.MAV_SYS_STATUS_GEOFENCE
         if not self.ap.gps_locked:
             health &= ~mav.MAV_SYS_STATUS_SENSOR_GPS
         if self.ap.prearm_failure(snap) is not None:

@@ -96,7 +96,9 @@ class Codec:
     def encode(self, msg: Any) -> bytes:
         """Pack ``msg`` as MAVLink 2 with this link's next sequence number."""
         self.counters["tx_messages"] += 1
-        return bytes(msg.pack(self.mav))
+        data = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256  # pack() uses it, send() would bump it
+        return data
 
 
 # ---- wire units ---------------------------------------------------------------------------

@@ -1,0 +1,69 @@
+"""Parameter validation: every unsafe value is refused at construction."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from companion.control import (
+    AbortParams,
+    GateParams,
+    HandbackMode,
+    HLPCParams,
+    LandingParams,
+    ParameterError,
+)
+
+
+def test_defaults_construct():
+    """The defaults are a valid parameter set."""
+    LandingParams()
+
+
+@pytest.mark.parametrize("bad", [
+    {"target_y_m": 0.5}, {"zone_y_min_m": 0.2}, {"zone_h_min_m": 0.0},
+    {"max_roll_rad": 0.0}, {"hold_s": -1.0}, {"target_h_m": math.nan},
+])
+def test_gate_params_rejected(bad):
+    """Gate zones that are empty, below the conductor or miss the target are refused."""
+    with pytest.raises(ParameterError):
+        GateParams(**bad)
+
+
+@pytest.mark.parametrize("bad", [{"max_roll_rad": -0.1}, {"abort_zone_h_m": math.inf},
+                                 {"gate_timeout_s": 0.0}, {"abort_zone_y_m": -1.0}])
+def test_abort_params_rejected(bad):
+    """Non-positive limits and a non-finite abort zone are refused."""
+    with pytest.raises(ParameterError):
+        AbortParams(**bad)
+
+
+@pytest.mark.parametrize("bad", [
+    {"descend_rate_m_s": 0.6}, {"climb_rate_m_s": 2.0}, {"safe_height_m": 1.0},
+    {"handback_mode": HandbackMode.NONE}, {"handback_mode": 9}, {"touchdown_push_m_s": -0.1},
+    {"hlpc": "fast"},
+])
+def test_landing_params_rejected(bad):
+    """Rates beyond the HLPC limits, a safe height inside the gate, no handback are refused."""
+    with pytest.raises(ParameterError):
+        LandingParams(**bad)
+
+
+def test_parameter_error_is_a_value_error():
+    """ParameterError subclasses ValueError and names the field."""
+    with pytest.raises(ValueError, match="kp_h_1_s"):
+        HLPCParams(kp_h_1_s=-1.0)
+
+
+def test_infinite_limits_disable_checks():
+    """A limit of inf is accepted and means the rule is off."""
+    AbortParams(max_roll_rate_rad_s=math.inf, attempt_timeout_s=math.inf)
+    GateParams(max_along_rate_m_s=math.inf)
+
+
+def test_replace_revalidates():
+    """dataclasses.replace re-runs validation."""
+    with pytest.raises(ParameterError):
+        dataclasses.replace(LandingParams(), descend_rate_m_s=-1.0)
