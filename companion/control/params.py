@@ -324,7 +324,10 @@ class LandingParams:
             Cond.LEGS: (OBS_LEGS, 1.0, 0.5),
             Cond.STRATEGY_DLS: (OBS_STRATEGY, float(Strategy.DLS), 0.5),
         })
-        fmax = float(np.finfo(np.float64).max)
+        # "Finite" means physically plausible: |value| <= 1e4 (m, m/s, rad, rad/s). Larger
+        # numbers are no measurement of a drone near a conductor and would overflow the
+        # arithmetic, so they count as INVALID_INPUT exactly like NaN/inf.
+        fmax = 1.0e4
         spec.update({c: (i, 0.0, fmax) for i, c in enumerate(FINITE_CONDS)})
         windows = [(OBS_PHASE, float(ph), 0.5) for ph in Phase]
         windows.append((OBS_PHASE, len(Phase) - 0.5 + _BIG_M, _BIG_M))   # out-of-range code
