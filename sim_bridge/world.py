@@ -16,10 +16,9 @@ a hovering start at feet height) — the one offset between the two lives here.
 Contact: the first part of the drone to touch a conductor is reported (STATUSTEXT and the
 ``world.cable_contact`` event) with the touchdown quantities and the success-function
 verdict (``sim_bridge.touchdown``). After a landing on a conductor (the FCU's land
-detector has fired with the cable in the legs zone) the vehicle is *perched*: the
-physics trajectory is frozen (``SimInputs.active = False``), standing in for the landing
-gear's grip that the contact model does not have; it is released when the FCU demands
-flight again.
+detector has fired with the cable in the legs zone) the vehicle is *perched*: it rests
+on the conductor through the contact model (seat, struts and the legs' roll latch,
+``sim_bridge.physics.cable``), motors off, until the FCU demands flight again.
 """
 
 from __future__ import annotations
@@ -337,17 +336,12 @@ class World:
         if self.perched:
             if flying:
                 self.perched = False
-                self.sim.set_inputs(active=np.array([True]))
                 self.events.append(Event("world.unperched", self.t_s, {}))
             return
         speed = float(np.linalg.norm(st.vel_ned_m_s[0]))
         on_cable = int(st.contact_part[0]) == ContactPart.LEGS_ZONE
         if ap.land_complete and on_cable and speed < PERCH_SPEED_M_S and not flying:
             self.perched = True
-            rb = self.sim.state.rb
-            rb[0, 3:6] = 0.0
-            rb[0, 10:13] = 0.0
-            self.sim.set_inputs(active=np.array([False]))
             self.fcu.statustext(Severity.NOTICE, "Landed on the conductor")
             self.events.append(Event("world.perched", self.t_s, {
                 "pos_ned_m": [float(v) for v in st.pos_ned_m[0]]}))

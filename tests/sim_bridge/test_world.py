@@ -14,7 +14,7 @@ from sim_bridge.fcu.modes import CopterMode
 from sim_bridge.fcu.state import DemandKind
 from sim_bridge.fcu.wire import Codec
 from sim_bridge.fcu.wire import mavlink as mav
-from sim_bridge.physics.cable import CableParams, conductor_poses_body
+from sim_bridge.physics.cable import CableParams, ContactPart, conductor_poses_body
 from sim_bridge.physics.lidar import LidarParams
 from sim_bridge.physics.llfc import LLFCMode
 from sim_bridge.world import World, WorldConfig
@@ -198,7 +198,11 @@ def test_guided_descent_onto_the_cable_reports_contact_and_perches() -> None:
     z = w.snapshot().pos_ned_m[2]
     p.run(12.0)  # DISARM_DELAY: disarmed, still on the cable
     assert not w.fcu.autopilot.armed
-    assert w.snapshot().pos_ned_m[2] == pytest.approx(z, abs=1e-9)
+    snap = w.snapshot()
+    # motors off, the full weight on the seat: it settles by mm, never falls through
+    assert snap.pos_ned_m[2] == pytest.approx(z, abs=0.01)
+    assert float(np.linalg.norm(snap.vel_ned_m_s)) < 1e-3
+    assert int(w.sim.state.contact_part[0]) == ContactPart.LEGS_ZONE
     events = {e.name for e in w.drain_events()}
     assert {"world.cable_contact", "world.perched", "fcu.landed", "fcu.disarmed"} <= events
 
