@@ -107,6 +107,13 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     rep.set_defaults(func=_replay)
 
 
+def _add_envelope(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    # envelope.cli imports only argparse at module level; each action imports the study.
+    from envelope.cli import add_arguments
+
+    add_arguments(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
     parser = argparse.ArgumentParser(prog="linelander", description=__doc__)
@@ -127,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     hover.set_defaults(func=_hover)
     _add_companion(sub)
     _add_sim(sub)
+    _add_envelope(sub)
     return parser
 
 

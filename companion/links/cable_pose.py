@@ -1,0 +1,320 @@
+"""Cable-pose messages (DESIGN.md contract) → validated, timed snapshots. Sans-IO.
+
+``CablePoseValidator.submit(payload, t_recv_s, t_wall_s)`` checks one MQTT payload and
+returns either a :class:`CablePose` or a :class:`Rejection` reason; it never raises and
+keeps counters of both. Checks, in order (the first failing one is the reason):
+
+1. size (``TOO_LARGE``, before any parsing), JSON (``BAD_JSON``), schema (``BAD_SCHEMA``:
+   missing or mistyped fields, bools for numbers, too many conductors), version
+   (``BAD_VERSION``), finite numbers (``NON_FINITE``), physical bounds
+   (``OUT_OF_BOUNDS``), unique conductor ids (``DUPLICATE_ID``);
+2. timeline: ``seq`` strictly increasing (``SEQ_BACKWARDS``, a repeat included), ``stamp``
+   strictly increasing (``STAMP_BACKWARDS``) and at least ``min_scan_period_s`` after the
+   last (``TOO_FAST``: a flood), not ahead of the clock model (``FUTURE``), not late
+   (``STALE``);
+3. plausibility: a conductor repeating bit-identical values ``frozen_repeats`` times is a
+   frozen feed (``FROZEN``): a real scan always carries noise.
+
+Clock model. ``stamp`` is sensor time. With ``stamp_clock = "unix"`` it is compared with
+the receive wall time. With ``"unsynced"`` the sensor clock's offset is learnt: the
+smallest ``t_recv − stamp`` over the last ``offset_window_s`` is the fastest delivery
+seen; a message later than that by more than ``max_delay_s`` is stale. The measurement's
+time on our monotonic clock is then ``stamp + offset − sensor_latency_s``
+(``CablePose.t_meas_s``); the controller uses ``now − t_meas_s`` as the pose's age.
+
+A restarted publisher (``seq`` and ``stamp`` start again) is refused until
+``resync_after`` consecutive refused messages agree with each other on a new timeline;
+the validator then re-synchronises and bumps ``timeline`` (the service aborts a landing
+in progress when that happens).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter, deque
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import NamedTuple
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+__all__ = ["CablePose", "CablePoseValidator", "Conductor", "FeedLimits", "Rejection"]
+
+_HALF_PI_TOL = 0.5 * math.pi + 1e-6
+_MAX_STAMP = 1e10
+_MAX_SEQ = 2**53
+
+
+class Rejection(StrEnum):
+    """Why a cable-pose message was refused."""
+
+    TOO_LARGE = "too_large"
+    BAD_JSON = "bad_json"
+    BAD_SCHEMA = "bad_schema"
+    BAD_VERSION = "bad_version"
+    NON_FINITE = "non_finite"
+    OUT_OF_BOUNDS = "out_of_bounds"
+    DUPLICATE_ID = "duplicate_id"
+    SEQ_BACKWARDS = "seq_backwards"
+    STAMP_BACKWARDS = "stamp_backwards"
+    TOO_FAST = "too_fast"
+    FUTURE = "future"
+    STALE = "stale"
+    FROZEN = "frozen"
+
+
+class Conductor(NamedTuple):
+    """One conductor of a scan, body FRD as published (the LiDAR offset not yet removed)."""
+
+    id: int
+    y_frd_m: float
+    z_frd_m: float
+    yaw_frd_rad: float
+    quality: float
+
+
+@dataclass(frozen=True, slots=True)
+class CablePose:
+    """One accepted scan, with its times on our monotonic clock.
+
+    Attributes:
+        t_recv_s: when it arrived.
+        t_meas_s: when it was measured (clock model, see the module docstring).
+        stamp_s: the sensor's own stamp.
+        seq: the publisher's sequence number.
+        conductors: every conductor in the scan.
+        timeline: the validator's timeline number (bumped on a re-synchronisation).
+    """
+
+    t_recv_s: float
+    t_meas_s: float
+    stamp_s: float
+    seq: int
+    conductors: tuple[Conductor, ...]
+    timeline: int
+
+    def conductor(self, conductor_id: int) -> Conductor | None:
+        """The conductor with this id, if the scan has it."""
+        for c in self.conductors:
+            if c.id == conductor_id:
+                return c
+        return None
+
+
+class _CableModel(BaseModel):
+    model_config = ConfigDict(strict=True, extra="ignore")
+    id: int = Field(ge=0, le=65535)
+    y: float
+    z: float
+    yaw: float
+    quality: float
+
+
+class _PayloadModel(BaseModel):
+    model_config = ConfigDict(strict=True, extra="ignore")
+    v: int
+    stamp: float
+    seq: int = Field(ge=0, le=_MAX_SEQ)
+    cables: list[_CableModel]
+
+
+@dataclass(frozen=True, slots=True)
+class FeedLimits:
+    """The validator's limits (from :class:`companion.config.CableFeedSettings`)."""
+
+    max_payload_bytes: int = 4096
+    max_cables: int = 16
+    max_abs_y_m: float = 20.0
+    min_z_m: float = -10.0
+    max_z_m: float = 30.0
+    max_delay_s: float = 0.3
+    max_future_s: float = 0.25
+    min_scan_period_s: float = 0.02
+    stamp_clock: str = "unsynced"
+    sensor_latency_s: float = 0.05
+    offset_window_s: float = 10.0
+    resync_after: int = 10
+    frozen_repeats: int = 5
+
+
+class _Candidate(NamedTuple):
+    seq: int
+    stamp: float
+    sample: float
+
+
+class CablePoseValidator:
+    """Stateful validator of one cable-pose stream (no I/O, no clock: times are passed in).
+
+    Attributes:
+        counters: ``accepted``, ``rejected`` and one key per :class:`Rejection` value,
+            ``resyncs``.
+        last_reason: the reason of the last rejection (None after an acceptance).
+        timeline: bumped at each re-synchronisation.
+    """
+
+    def __init__(self, limits: FeedLimits | None = None) -> None:
+        self.limits = limits or FeedLimits()
+        self.counters: Counter[str] = Counter()
+        self.last_reason: Rejection | None = None
+        self.timeline = 0
+        self._last_seq: int | None = None
+        self._last_stamp = -math.inf
+        self._offsets: deque[tuple[float, float]] = deque()   # (t_recv, sample), increasing
+        self._repeats: dict[int, tuple[tuple[float, float, float], int]] = {}
+        self._candidates: list[_Candidate] = []
+
+    # ---- public -------------------------------------------------------------------------
+
+    def submit(self, payload: bytes | bytearray | str, t_recv_s: float,
+               t_wall_s: float = math.nan) -> CablePose | Rejection:
+        """Validate one message received at ``t_recv_s`` (monotonic) / ``t_wall_s`` (UNIX)."""
+        result = self._check(payload, t_recv_s, t_wall_s)
+        if isinstance(result, Rejection):
+            self.counters["rejected"] += 1
+            self.counters[result.value] += 1
+            self.last_reason = result
+        else:
+            self.counters["accepted"] += 1
+            self.last_reason = None
+        return result
+
+    def reset(self) -> None:
+        """Forget the timeline (a new broker session); counters are kept."""
+        self._last_seq = None
+        self._last_stamp = -math.inf
+        self._offsets.clear()
+        self._repeats.clear()
+        self._candidates.clear()
+
+    # ---- checks -------------------------------------------------------------------------
+
+    def _check(self, payload: bytes | bytearray | str, t_recv_s: float,
+               t_wall_s: float) -> CablePose | Rejection:
+        lim = self.limits
+        if len(payload) > lim.max_payload_bytes:
+            return Rejection.TOO_LARGE
+        try:
+            raw = json.loads(payload)
+        except (ValueError, TypeError, RecursionError):
+            return Rejection.BAD_JSON
+        if not isinstance(raw, dict):
+            return Rejection.BAD_SCHEMA
+        cables_raw = raw.get("cables")
+        if isinstance(cables_raw, list) and len(cables_raw) > lim.max_cables:
+            return Rejection.BAD_SCHEMA
+        try:
+            msg = _PayloadModel.model_validate(raw)
+        except ValidationError:
+            return Rejection.BAD_SCHEMA
+        if msg.v != 1:
+            return Rejection.BAD_VERSION
+        numbers = [msg.stamp]
+        for c in msg.cables:
+            numbers += (c.y, c.z, c.yaw, c.quality)
+        if not all(math.isfinite(x) for x in numbers):
+            return Rejection.NON_FINITE
+        if not 0.0 <= msg.stamp <= _MAX_STAMP:
+            return Rejection.OUT_OF_BOUNDS
+        ids = set()
+        for c in msg.cables:
+            if (abs(c.y) > lim.max_abs_y_m or not lim.min_z_m <= c.z <= lim.max_z_m
+                    or abs(c.yaw) > _HALF_PI_TOL or not 0.0 <= c.quality <= 1.0):
+                return Rejection.OUT_OF_BOUNDS
+            if c.id in ids:
+                return Rejection.DUPLICATE_ID
+            ids.add(c.id)
+        timing = self._timeline(msg.seq, msg.stamp, t_recv_s, t_wall_s)
+        if isinstance(timing, Rejection):
+            return timing
+        conductors = tuple(Conductor(c.id, c.y, c.z, c.yaw, c.quality) for c in msg.cables)
+        if self._frozen(conductors):
+            return Rejection.FROZEN
+        return CablePose(t_recv_s, timing, msg.stamp, msg.seq, conductors, self.timeline)
+
+    def _sample(self, stamp: float, t_recv_s: float, t_wall_s: float) -> float:
+        if self.limits.stamp_clock == "unix":
+            return t_wall_s - stamp            # the delay itself (synchronised clocks)
+        return t_recv_s - stamp                # delay + unknown clock offset
+
+    def _offset(self) -> float:
+        return min(s for _, s in self._offsets) if self._offsets else math.inf
+
+    def _timeline(self, seq: int, stamp: float, t_recv_s: float,
+                  t_wall_s: float) -> float | Rejection:
+        """Checks 2; returns t_meas_s or the rejection (and handles re-synchronisation)."""
+        lim = self.limits
+        sample = self._sample(stamp, t_recv_s, t_wall_s)
+        if not math.isfinite(sample):
+            return Rejection.STALE
+        reason = self._timeline_reason(seq, stamp, sample, t_recv_s)
+        if reason is Rejection.TOO_FAST:
+            return reason
+        if reason is not None:
+            if self._resync(seq, stamp, sample):
+                self.counters["resyncs"] += 1
+                self.timeline += 1
+                self.reset()
+                reason = self._timeline_reason(seq, stamp, sample, t_recv_s)
+            if reason is not None:
+                return reason
+        self._candidates.clear()
+        self._last_seq = seq
+        self._last_stamp = stamp
+        if lim.stamp_clock == "unix":
+            return t_recv_s - sample
+        while self._offsets and self._offsets[0][0] < t_recv_s - lim.offset_window_s:
+            self._offsets.popleft()
+        while self._offsets and self._offsets[-1][1] >= sample:
+            self._offsets.pop()                 # monotonic deque: the front is the minimum
+        self._offsets.append((t_recv_s, sample))
+        return stamp + self._offsets[0][1] - lim.sensor_latency_s
+
+    def _timeline_reason(self, seq: int, stamp: float, sample: float,
+                         t_recv_s: float) -> Rejection | None:
+        lim = self.limits
+        if self._last_seq is not None and seq <= self._last_seq:
+            return Rejection.SEQ_BACKWARDS
+        if stamp <= self._last_stamp:
+            return Rejection.STAMP_BACKWARDS
+        if stamp - self._last_stamp < lim.min_scan_period_s:
+            return Rejection.TOO_FAST
+        if lim.stamp_clock == "unix":
+            delay = sample
+        else:
+            while self._offsets and self._offsets[0][0] < t_recv_s - lim.offset_window_s:
+                self._offsets.popleft()
+            offset = self._offset()
+            delay = 0.0 if math.isinf(offset) else sample - offset
+        if delay < -lim.max_future_s:
+            return Rejection.FUTURE
+        if delay > lim.max_delay_s:
+            return Rejection.STALE
+        return None
+
+    def _resync(self, seq: int, stamp: float, sample: float) -> bool:
+        """Collect refused messages; True once ``resync_after`` of them form a timeline."""
+        lim = self.limits
+        cands = self._candidates
+        if cands:
+            last = cands[-1]
+            if not (seq > last.seq and stamp > last.stamp
+                    and abs(sample - min(c.sample for c in cands)) <= lim.max_delay_s):
+                cands.clear()
+        cands.append(_Candidate(seq, stamp, sample))
+        if lim.stamp_clock == "unix" and not -lim.max_future_s <= sample <= lim.max_delay_s:
+            return False                       # a synchronised clock cannot re-sync to junk
+        return len(cands) >= lim.resync_after
+
+    def _frozen(self, conductors: tuple[Conductor, ...]) -> bool:
+        frozen = False
+        seen = {}
+        for c in conductors:
+            values = (c.y_frd_m, c.z_frd_m, c.yaw_frd_rad)
+            prev = self._repeats.get(c.id)
+            count = prev[1] + 1 if prev is not None and prev[0] == values else 1
+            seen[c.id] = (values, count)
+            frozen |= count >= self.limits.frozen_repeats
+        self._repeats = seen
+        return frozen

@@ -1,0 +1,169 @@
+"""The service's input stage: telemetry + cable pose → the cable-frame state, once a tick.
+
+``Sensing.update(now, store, pose)`` follows the selected conductor
+(:class:`~companion.tracking.CableTracker`), runs the control core's estimator
+(:func:`companion.control.estimator.estimate`, batch of one: levelling with the
+attitude, latency compensation with the pose's age, filtering), feeds the motion
+plausibility check and the own wind estimate, and keeps the newest
+:class:`~companion.control.estimator.CableFrameState`. ``feed_problem`` says why the
+cable feed cannot be trusted (None when it can); ``pilot_along`` turns the pitch stick
+into the along-conductor velocity. No I/O and no clock: the service passes ``now``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import structlog
+
+from companion.config import Settings, estimator_params
+from companion.control.estimator import (
+    CableFrameState,
+    CableMeasurement,
+    Telemetry,
+    estimate,
+    init_estimator,
+    level_measurement,
+)
+from companion.links.cable_pose import CablePose, CablePoseValidator, Rejection
+from companion.links.mqtt import CableFeed
+from companion.plausibility import MotionConsistency, MotionParams
+from companion.telemetry import TelemetryStore
+from companion.touchdown import ContactDetector, ContactParams
+from companion.tracking import CableTracker, TrackedMeasurement
+from companion.wind import LeanWindEstimator, WindParams
+
+__all__ = ["Sensing"]
+
+_NO_AGE_S = 1e6
+"""Age given to the estimator when there is no measurement (a large finite value: inf
+would make the core compute 0 × inf)."""
+
+
+class Sensing:
+    """Conductor tracking, the cable-frame estimate, plausibility, contact, wind."""
+
+    def __init__(self, settings: Settings) -> None:
+        c, g, w = settings.cable, settings.geometry, settings.wind
+        self.settings = settings
+        self.estimator_params = estimator_params(settings)
+        self.tracker = CableTracker(min_quality=c.min_quality,
+                                    lost_after_scans=c.lost_after_scans,
+                                    lidar_offset_frd_m=c.lidar_offset_frd_m)
+        self.motion = MotionConsistency(MotionParams(
+            window_s=c.plausibility_window_s, min_motion_m=c.plausibility_min_motion_m,
+            tolerance_m=c.plausibility_tolerance_m,
+            tolerance_fraction=c.plausibility_tolerance_fraction))
+        self.contact = ContactDetector(ContactParams(
+            legs_zone_half_width_m=g.legs_zone_half_width_m, cage_bottom_z_m=g.cage_bottom_z_m,
+            legs_bottom_z_m=g.legs_bottom_z_m, cable_radius_m=g.cable_radius_m,
+            contact_margin_m=g.contact_margin_m))
+        self.wind = LeanWindEstimator(WindParams(
+            mass_kg=w.mass_kg, drag_area_m2=w.drag_area_m2, air_density_kg_m3=w.air_density_kg_m3,
+            tau_s=w.filter_tau_s, roll_trim_rad=w.roll_trim_rad, pitch_trim_rad=w.pitch_trim_rad))
+        self.cable: CableFrameState | None = None
+        self._est = init_estimator(1)
+        self._last_scan: tuple[int, int] | None = None
+        self._last_lp_t = -math.inf
+        self._pilot_rc = settings.control.pilot_rc_channel - 1
+        self._log = structlog.get_logger("companion.sensing")
+
+    def select(self, conductor_id: int | None) -> None:
+        """Follow another conductor (None: the nearest); the estimate starts afresh."""
+        self.tracker.select(conductor_id)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate, the plausibility window and the contact flags."""
+        self._est = init_estimator(1)
+        self.motion.reset()
+        self.contact.reset()
+
+    def update(self, now: float, store: TelemetryStore, pose: CablePose | None
+               ) -> tuple[CableFrameState, TrackedMeasurement | None]:
+        """Advance to ``now`` with the newest telemetry and accepted pose."""
+        tr = self.tracker
+        if tr.update(pose):
+            self.reset()
+            self._log.info("cable.following", conductor=tr.following_id)
+        m = tr.last
+        att, lp = store.attitude, store.local_position
+        nan = math.nan
+        if att is not None and lp is not None:
+            tel = Telemetry(np.array([att.roll_rad]), np.array([att.pitch_rad]),
+                            np.array([att.yaw_rad]), np.array([att.roll_rate_rad_s]),
+                            np.array([att.pitch_rate_rad_s]), np.array([att.yaw_rate_rad_s]),
+                            np.array([lp.vel_ned_m_s]))
+            if lp.t_s != self._last_lp_t:
+                self._last_lp_t = lp.t_s
+                self.wind.update(lp.t_s, att.roll_rad, att.pitch_rad, att.yaw_rad, lp.vel_ned_m_s)
+        else:
+            n1 = np.array([nan])
+            tel = Telemetry(n1, n1, n1, n1, n1, n1, np.array([[nan, nan, nan]]))
+        if m is not None:
+            meas = CableMeasurement(np.array([m.y_frd_m]), np.array([m.z_frd_m]),
+                                    np.array([m.yaw_frd_rad]), np.array([now - m.t_meas_s]),
+                                    np.array([not tr.lost]))
+        else:
+            n1 = np.array([nan])
+            meas = CableMeasurement(n1, n1, n1, np.array([_NO_AGE_S]), np.array([False]))
+        self._est, cable = estimate(self.estimator_params, self._est, meas, tel, now)
+        self.motion.integrate(now, float(cable.y_rate_m_s[0]), float(cable.h_rate_m_s[0]))
+        if m is not None and att is not None and (m.seq, m.timeline) != self._last_scan:
+            self._last_scan = (m.seq, m.timeline)
+            y_l, h_l, _ = level_measurement(*(np.array([v]) for v in (
+                m.y_frd_m, m.z_frd_m, m.yaw_frd_rad, att.roll_rad, att.pitch_rad)))
+            self.motion.scan(m.t_meas_s, float(y_l[0]), float(h_l[0]))
+        self.cable = cable
+        return cable, m
+
+    def feed_problem(self, feed: CableFeed, validator: CablePoseValidator,
+                     timeline: int | None) -> str | None:
+        """Why the cable feed cannot be trusted now (None: it can). ``timeline``: the
+        validator's timeline when the landing started (None outside a landing)."""
+        if not feed.connected:
+            return "mqtt_disconnected"
+        if feed.publisher_online is False:
+            return "publisher_offline"
+        if timeline is not None and validator.timeline != timeline:
+            return "cable_feed_resync"
+        if validator.last_reason is Rejection.FROZEN:
+            return "cable_frozen"
+        if self.tracker.following_id is None or self.tracker.lost:
+            return "conductor_lost"
+        if not self.motion.ok:
+            return "cable_implausible"
+        return None
+
+    def plausible(self, validator: CablePoseValidator) -> bool:
+        """Neither frozen nor moving against the autopilot's velocity."""
+        return self.motion.ok and validator.last_reason is not Rejection.FROZEN
+
+    def pilot_along(self, now: float, store: TelemetryStore) -> float:
+        """The pitch stick as along-conductor velocity, m/s (0 when RC is stale or unused)."""
+        c = self.settings.control
+        rc = store.rc
+        if rc is None or now - rc.t_s > self.settings.watchdogs.rc_stale_s:
+            return 0.0
+        if self._pilot_rc >= len(rc.channels_us):
+            return 0.0
+        pwm = rc.channels_us[self._pilot_rc]
+        if pwm in (0, 65535) or not 800 <= pwm <= 2200:
+            return 0.0
+        d = pwm - c.pilot_rc_trim_us
+        if abs(d) <= c.pilot_rc_deadband_us:
+            return 0.0
+        span = max(c.pilot_rc_span_us - c.pilot_rc_deadband_us, 1)
+        v = math.copysign(min((abs(d) - c.pilot_rc_deadband_us) / span, 1.0)
+                          * c.pilot_max_along_m_s, d)
+        return -v if c.pilot_rc_reversed else v
+
+    def wind_m_s(self, now: float, store: TelemetryStore) -> float:
+        """The wind used for gating: the larger of the own estimate (once settled) and the
+        autopilot's advisory WIND (if under 5 s old); NaN when neither is available."""
+        own = self.wind.speed_m_s() if self.wind.settled else math.nan
+        w = store.wind
+        ap = w.speed_m_s if w is not None and now - w.t_s <= 5.0 else math.nan
+        vals = [v for v in (own, ap) if math.isfinite(v)]
+        return max(vals) if vals else math.nan

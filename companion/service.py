@@ -1,0 +1,537 @@
+"""The companion service: links in, one control tick, gated setpoints out, safe by default.
+
+``CompanionService.run()`` is one :class:`asyncio.TaskGroup` of named tasks:
+
+* ``mavlink`` — the MAVLink link (reconnects; events only update the telemetry store),
+* ``mqtt`` — the cable-pose feed (reconnects; every message validated and counted),
+* ``control`` — the control loop at ``control.rate_hz``: paced by ATTITUDE arrivals
+  (lowest latency) with a timer fallback, or by a timer. Every decision is made here,
+* ``heartbeat`` — our HEARTBEAT at 1 Hz, withheld when the control loop has stalled,
+* ``streams`` — SET_MESSAGE_INTERVAL on connect, re-asserted every few seconds and at
+  once for a stream that falls below its rate,
+* ``recorder`` — writes the flight records off the control path.
+
+Safety behaviour (each watchdog has one defined reaction; the tests trigger each):
+
+=============================  ==========================================================
+trigger                        reaction
+=============================  ==========================================================
+pilot changes mode             stop streaming at once, go IDLE; no command is sent
+autopilot heartbeat > 1.5 s    one zero-velocity setpoint + mode change to the handback
+                               mode (retried), stop streaming
+cable pose stale > 0.5 s       abort (core CABLE_STALE): zero, climb-out, handback
+MQTT disconnected / LiDAR      cable marked invalid → abort (core CABLE_LOST), climb-out
+publisher offline / frozen or  (blind, timed) and handback
+implausible feed / conductor
+lost / feed re-synchronised
+telemetry stale > 0.2 s        abort (climb-out, handback)
+control-loop overrun           logged and counted; ``overrun_abort_count`` within
+                               ``overrun_window_s`` during a landing: abort
+autopilot disarms              stop; ``landed`` if the conductor is in the legs zone
+                               (its land detector), else ``disarmed``
+pilot abort request            abort at any moment (engaging: cancel; landed: handback)
+companion restarted            comes up IDLE; never resumes a landing, never enters GUIDED
+                               on its own (only on a pilot's start request)
+service stopped mid-landing    best effort: zero setpoint + handback mode before exit
+=============================  ==========================================================
+
+An abort is explicit: the core's ABORT commands zero, CLIMB_OUT climbs, HANDBACK makes the
+service request BRAKE/LOITER and watch the HEARTBEAT until the mode shows (falling back to
+the other one, then ALT_HOLD, if the autopilot refuses). Setpoints are sent only while the
+HEARTBEAT shows GUIDED and a landing is active.
+
+The class is split over four modules: this one (tasks, the tick, the panel's requests),
+:mod:`companion.sensing` (inputs → cable-frame state), :mod:`companion.flow` (engaging,
+handback, landed, the end of an attempt) and :mod:`companion.views` (snapshot, checklist,
+health, records).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import structlog
+
+from companion.api import AbortResponse, Activity, SelectResponse, StartResponse
+from companion.config import Settings, landing_params
+from companion.control.estimator import CableFrameState
+from companion.control.landing import LandingOutputs, Observations, init_state, step
+from companion.control.panel import describe_transition
+from companion.control.phases import Phase, Reason, Strategy
+from companion.control.success import Tolerances
+from companion.control.transitions import ACTIVE
+from companion.flow import Attempt, Handback, LandingFlow
+from companion.gating import LoadedGate, SuccessMap, load_gate, load_success_map
+from companion.links.cable_pose import CablePoseValidator, FeedLimits
+from companion.links.endpoint import (
+    Attitude,
+    CopterMode,
+    Event,
+    MavlinkEndpoint,
+    message_id,
+    mode_name,
+)
+from companion.links.mavlink import MavlinkLink, Opener
+from companion.links.mqtt import CableFeed
+from companion.records import FlightRecorder
+from companion.sensing import Sensing
+from companion.telemetry import TelemetryStore, age_s
+from companion.views import ServiceViews
+
+__all__ = ["CompanionService"]
+
+_STATS = 3000
+_DESCENDING = frozenset({Phase.APPROACH, Phase.DESCEND, Phase.TOUCHDOWN})
+"""Phases that command a descent onto the conductor (contact may be inferred from a
+stalled descent)."""
+
+
+class CompanionService(LandingFlow, ServiceViews):
+    """The flight-side service (see the module docstring).
+
+    Args:
+        settings: the one Settings object, built in ``main()``.
+        gating_table: loaded gating table (default: ``settings.gating.table_path`` or the
+            shipped one).
+        success_map: loaded success map (default: ``settings.gating.success_map_path`` or
+            the shipped placeholder).
+        mavlink_opener: opens the MAVLink transport (tests swap it; default: the URL's).
+        clock: monotonic clock, s.  wall_clock: UNIX clock, s (records, unix stamps).
+    """
+
+    def __init__(self, settings: Settings, *, gating_table: LoadedGate | None = None,
+                 success_map: SuccessMap | None = None, mavlink_opener: Opener | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 wall_clock: Callable[[], float] = time.time) -> None:
+        s = self.settings = settings
+        self._clock, self._wall = clock, wall_clock
+        self.table = gating_table or load_gate(s.gating.table_path)
+        self.success_map = success_map or load_success_map(s.gating.success_map_path)
+        self.landing_params = landing_params(s, self.table.gate)
+        self.max_wind_m_s = s.gating.max_wind_m_s
+        self._log = structlog.get_logger("companion.service")
+
+        self.store = TelemetryStore()
+        self.endpoint = MavlinkEndpoint(
+            system_id=s.mavlink.system_id, component_id=s.mavlink.component_id,
+            target_system=s.mavlink.autopilot_system_id,
+            target_component=s.mavlink.autopilot_component_id)
+        self.recorder = FlightRecorder(s.records.directory, enabled=s.records.enabled,
+                                       preroll_s=s.records.preroll_s, wall_clock=wall_clock)
+        self.link = MavlinkLink(
+            url=s.mavlink.parsed_url(), endpoint=self.endpoint, on_events=self._on_mavlink,
+            on_frames=self.recorder.frames, on_connected=self._on_mavlink_connected,
+            reconnect_min_s=s.mavlink.reconnect_min_s, reconnect_max_s=s.mavlink.reconnect_max_s,
+            silence_reconnect_s=s.mavlink.silence_reconnect_s, clock=clock,
+            opener=mavlink_opener)
+        c = s.cable
+        self.validator = CablePoseValidator(FeedLimits(
+            max_payload_bytes=c.max_payload_bytes, max_cables=c.max_cables,
+            max_abs_y_m=c.max_abs_y_m, min_z_m=c.min_z_m, max_z_m=c.max_z_m,
+            max_delay_s=c.max_delay_s, max_future_s=c.max_future_s,
+            min_scan_period_s=c.min_scan_period_s, stamp_clock=c.stamp_clock,
+            sensor_latency_s=c.sensor_latency_s, offset_window_s=c.offset_window_s,
+            resync_after=c.resync_after, frozen_repeats=c.frozen_repeats))
+        m = s.mqtt
+        self.feed = CableFeed(
+            host=m.host, port=m.port, pose_topic=m.pose_topic,
+            publisher_status_topic=m.publisher_status_topic,
+            own_status_topic=m.companion_status_topic, validator=self.validator,
+            username=m.username,
+            password=m.password.get_secret_value() if m.password else None,
+            identifier=m.client_id or f"linelander-companion-{m.vehicle}",
+            keepalive_s=m.keepalive_s, connect_timeout_s=m.connect_timeout_s,
+            reconnect_min_s=m.reconnect_min_s, reconnect_max_s=m.reconnect_max_s,
+            max_queued_messages=m.max_queued_messages, clock=clock, wall_clock=wall_clock)
+        self.sensing = Sensing(s)
+        self.tolerances = Tolerances()
+
+        self.activity = Activity.IDLE
+        now = clock()
+        self._core = init_state(1, Strategy.TSLS, now)
+        self._out: LandingOutputs | None = None
+        self._last_reason = Reason.NONE
+        self._last_reason_text = ""
+        self._attempt: Attempt | None = None
+        self._handback: Handback | None = None
+        self._abort_request: str | None = None
+        self._guided_grace_until = -math.inf
+        self._alert: str | None = None
+        self._texts_seen = 0
+        self._trigger = asyncio.Event()
+        self._trigger_t: float | None = None
+        self._streams_now = asyncio.Event()
+        self._period_s = 1.0 / s.control.rate_hz
+        self._rates = {name: (message_id(name), hz) for name, hz in
+                       s.mavlink.stream_rates_hz.items()}
+        self._rerequested: dict[str, float] = {}
+        # Loop statistics.
+        self.ticks = 0
+        self.last_tick_t_s: float | None = None
+        self.overruns = 0
+        self._overrun_times: deque[float] = deque()
+        self.latencies_s: deque[float] = deque(maxlen=_STATS)
+        self.periods_s: deque[float] = deque(maxlen=_STATS)
+        self.tick_compute_s: deque[float] = deque(maxlen=_STATS)
+        self.sent_total = 0
+        self._last_sent: tuple[tuple[float, float, float], float, float] | None = None
+        self._decisions: deque[str] = deque(maxlen=50)
+        self.last_result: dict[str, Any] | None = None
+        self._hb_withheld_logged = -math.inf
+
+    # ==== running ==========================================================================
+
+    async def run(self) -> None:
+        """Run every task until cancelled (or one fails: the TaskGroup then stops them all)."""
+        self._decide("service.started", url=str(self.link.url), topic=self.feed.pose_topic,
+                     gating_table=self.table.path, table_placeholder=self.table.placeholder,
+                     success_map=self.success_map.path,
+                     map_placeholder=self.success_map.placeholder,
+                     text="companion up, idle: it never resumes a landing on its own")
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self.link.run(), name="mavlink")
+                tg.create_task(self.feed.run(), name="mqtt")
+                tg.create_task(self._control_loop(), name="control")
+                tg.create_task(self._heartbeat_loop(), name="heartbeat")
+                tg.create_task(self._streams_loop(), name="streams")
+                tg.create_task(self.recorder.run(self.settings.records.flush_period_s),
+                               name="recorder")
+        finally:
+            self._stop_commanding_on_exit()
+
+    def _stop_commanding_on_exit(self) -> None:
+        if self.activity in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
+                             Activity.HANDING_BACK):
+            mode = self._mode()
+            if mode in (None, CopterMode.GUIDED):
+                self._send_zero()
+                self.link.send(self.endpoint.set_mode(self._handback_modes()[0]))
+            self._decide("service.stopping_mid_landing", activity=self.activity.value,
+                         text="service stopped during a landing: zero setpoint and handback "
+                              "mode sent")
+            self._finish("service_stopped")
+        self.recorder.flush_sync()
+
+    async def _control_loop(self) -> None:
+        period = self._period_s
+        telemetry_paced = self.settings.control.trigger == "telemetry"
+        deadline = self._clock() + period
+        while True:
+            trigger_t: float | None
+            if telemetry_paced:
+                last = self.last_tick_t_s if self.last_tick_t_s is not None else self._clock()
+                wait_s = max(0.0, last + 1.5 * period - self._clock())
+                try:
+                    async with asyncio.timeout(wait_s):
+                        await self._trigger.wait()
+                    trigger_t = self._trigger_t
+                except TimeoutError:
+                    trigger_t = None
+                self._trigger.clear()
+                now = self._clock()
+                if (trigger_t is not None and self.last_tick_t_s is not None
+                        and now - self.last_tick_t_s < 0.5 * period):
+                    continue                    # faster telemetry than the loop rate
+                expected = trigger_t if trigger_t is not None else last + 1.5 * period
+            else:
+                await asyncio.sleep(max(0.0, deadline - self._clock()))
+                now = self._clock()
+                trigger_t, expected = None, deadline
+                deadline = max(deadline + period, now)
+            late = now - expected > period
+            if self.last_tick_t_s is not None:
+                self.periods_s.append(now - self.last_tick_t_s)
+            self._tick(now, trigger_t)
+            done = self._clock()
+            self.tick_compute_s.append(done - now)
+            if late or done - now > self.settings.watchdogs.overrun_budget_s:
+                self._overrun(now, late=late, compute_s=done - now)
+            await asyncio.sleep(0)              # never starve the other tasks
+
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            tick_age = (math.inf if self.last_tick_t_s is None
+                        else self._clock() - self.last_tick_t_s)
+            if tick_age <= max(0.5, 10.0 * self._period_s) or self.ticks == 0:
+                self.link.send(self.endpoint.heartbeat(healthy=self._alert is None))
+            elif self._clock() - self._hb_withheld_logged > 5.0:
+                self._hb_withheld_logged = self._clock()
+                self._log.error("heartbeat.withheld", tick_age_s=round(tick_age, 3))
+            await asyncio.sleep(self.settings.mavlink.heartbeat_period_s)
+
+    async def _streams_loop(self) -> None:
+        reassert = self.settings.mavlink.reassert_interval_s
+        last_all = -math.inf
+        while True:
+            try:
+                async with asyncio.timeout(1.0):
+                    await self._streams_now.wait()
+                last_all = -math.inf
+            except TimeoutError:
+                pass
+            self._streams_now.clear()
+            if not self.link.connected:
+                continue
+            now = self._clock()
+            if now - last_all >= reassert:
+                for msg_id, hz in self._rates.values():
+                    self.link.send(self.endpoint.set_message_interval(msg_id, 1.0 / hz))
+                last_all = now
+                continue
+            since = self.link.connected_since_t_s
+            if since is None or now - since < 2.0:
+                continue
+            for name, (msg_id, hz) in self._rates.items():
+                got = self.store.rate_hz(name, now)
+                if (got < self.settings.mavlink.min_rate_fraction * hz
+                        and now - self._rerequested.get(name, -math.inf) >= reassert / 2):
+                    self._rerequested[name] = now
+                    self.link.send(self.endpoint.set_message_interval(msg_id, 1.0 / hz))
+                    self._log.warning("streams.rerequested", message=name,
+                                      rate_hz=round(got, 1), wanted_hz=hz)
+
+    def _on_mavlink_connected(self) -> None:
+        self._streams_now.set()
+
+    def _on_mavlink(self, events: list[Event]) -> None:
+        """The link's callback: store, and wake the control loop on ATTITUDE. No decisions."""
+        self.store.apply(events)
+        for ev in events:
+            if isinstance(ev, Attitude):
+                self._trigger_t = ev.t_s
+                self._trigger.set()
+
+    # ==== the tick =========================================================================
+
+    def _tick(self, now: float, trigger_t: float | None) -> None:
+        self.ticks += 1
+        self.last_tick_t_s = now
+        self._autopilot_texts()
+        cable, meas = self.sensing.update(now, self.store, self.feed.latest)
+        engage = False
+        pilot_abort = False
+        feed_cause = self.sensing.feed_problem(
+            self.feed, self.validator, self._attempt.timeline if self._attempt else None)
+        act = self.activity
+
+        if act is Activity.ENGAGING:
+            engage = self._engaging(now)
+            if self.activity is not Activity.ENGAGING:
+                return
+        elif act is Activity.LANDING:
+            hb = self.store.heartbeat
+            if not self._hb_fresh(now):
+                self._heartbeat_lost(now)
+                return
+            if hb is not None and hb.custom_mode != CopterMode.GUIDED:
+                self._pilot_took_over(now, hb.custom_mode)
+                return
+            if hb is not None and not hb.armed:
+                self._disarmed(now)
+                return
+            cause = self._abort_request or self._telemetry_problem(now) or self._overrun_problem()
+            self._abort_request = None
+            if cause is not None:
+                pilot_abort = True
+                self._latch_cause(cause)
+            if feed_cause is not None and self._phase() in ACTIVE:
+                self._latch_cause(feed_cause)
+        elif act is Activity.HANDING_BACK:
+            self._handing_back(now)
+        elif act is Activity.LANDED:
+            self._landed(now)
+        else:
+            self._idle(now)
+
+        if self.activity not in (Activity.IDLE, Activity.ENGAGING, Activity.LANDING):
+            if self._attempt is not None and self._out is not None:
+                self._record_tick(now, cable, self._out, meas)
+            return
+        # The state machine (in IDLE it evaluates the gate checks for the panel).
+        valid = cable.valid[0] and feed_cause is None
+        in_legs, contact = self.sensing.contact.update(
+            float(cable.y_m[0]), float(cable.h_m[0]),
+            bool(valid and cable.age_s[0] <= self.settings.watchdogs.cable_stale_s),
+            h_rate_m_s=float(cable.h_rate_m_s[0]), t_s=now,
+            descent_commanded=self._phase() in _DESCENDING)
+        att = self.store.attitude
+        roll = att.roll_rad if att else math.nan
+        roll_rate = att.roll_rate_rad_s if att else math.nan
+        # Observations built directly from (1,) arrays (the core's ``observations`` helper
+        # broadcasts every field, a third of the tick's time at N = 1).
+        c = cable
+        obs = Observations(
+            c.y_m, c.h_m, c.yaw_err_rad, c.x_rate_m_s, c.y_rate_m_s, c.h_rate_m_s,
+            c.yaw_rate_rad_s, np.array([roll]), np.array([roll_rate]),
+            np.array([self.sensing.pilot_along(now, self.store)]), c.age_s, np.array([bool(valid)]),
+            np.array([pilot_abort]), np.array([engage]), np.array([contact]),
+            np.array([in_legs]))
+        prev = self._core
+        before = Phase(int(prev.phase[0]))
+        self._core, out = step(self.landing_params, prev, obs, now)
+        self._out = out
+        after = Phase(int(out.phase[0]))
+        reason = Reason(int(out.reason[0]))
+        if reason is not Reason.NONE:
+            self._last_reason = reason
+            self._last_reason_text = describe_transition(self.landing_params, reason, obs,
+                                                         prev, now)
+            if self._attempt is not None:
+                self._transition(now, before, after, reason)
+        if self.activity is Activity.ENGAGING and engage:
+            self._engaged(now, after, reason)
+        if self.activity is Activity.LANDING:
+            self._landing_outputs(now, trigger_t, out, after, in_legs, cable)
+        if self._attempt is not None:
+            self._record_tick(now, cable, out, meas)
+
+    def _telemetry_problem(self, now: float) -> str | None:
+        lim = self.settings.watchdogs.telemetry_stale_s
+        if (age_s(self.store.attitude, now) > lim
+                or age_s(self.store.local_position, now) > lim):
+            return "telemetry_stale"
+        return None
+
+    def _overrun_problem(self) -> str | None:
+        if len(self._overrun_times) >= self.settings.watchdogs.overrun_abort_count:
+            return "loop_overrun"
+        return None
+
+    def _overrun(self, now: float, *, late: bool, compute_s: float) -> None:
+        self.overruns += 1
+        win = self.settings.watchdogs.overrun_window_s
+        self._overrun_times.append(now)
+        while self._overrun_times and self._overrun_times[0] < now - win:
+            self._overrun_times.popleft()
+        self._log.warning("loop.overrun", late=late, compute_ms=round(compute_s * 1e3, 2),
+                          recent=len(self._overrun_times), total=self.overruns)
+
+    # ---- activities ------------------------------------------------------------------------
+
+    def _send_setpoint(self, vel: tuple[float, float, float], yaw_rate: float, now: float,
+                       trigger_t: float | None) -> None:
+        att = self.store.attitude
+        boot = att.time_boot_s + (now - att.t_s) if att is not None else 0.0
+        try:
+            frame = self.endpoint.velocity_setpoint(vel, yaw_rate, boot)
+        except ValueError:
+            frame = self.endpoint.velocity_setpoint((0.0, 0.0, 0.0), 0.0, boot)
+        if self.link.send(frame):
+            self.sent_total += 1
+            t = self._clock()
+            self._last_sent = (vel, yaw_rate, t)
+            if self._attempt is not None:
+                self._attempt.setpoints_sent += 1
+            if trigger_t is not None:
+                self.latencies_s.append(t - trigger_t)
+
+    def _record_tick(self, now: float, cable: CableFrameState, out: LandingOutputs,
+                     meas: Any) -> None:
+        sent = self._last_sent
+        self.recorder.tick({
+            "t_s": now, "activity": self.activity.value, "phase": Phase(int(out.phase[0])).name,
+            "mode": mode_name(self._mode()), "y_m": float(cable.y_m[0]),
+            "h_m": float(cable.h_m[0]), "yaw_err_rad": float(cable.yaw_err_rad[0]),
+            "y_rate_m_s": float(cable.y_rate_m_s[0]), "h_rate_m_s": float(cable.h_rate_m_s[0]),
+            "x_rate_m_s": float(cable.x_rate_m_s[0]),
+            "cable_age_s": float(cable.age_s[0]), "valid": bool(cable.valid[0]),
+            "vel_cable_m_s": [float(v) for v in out.vel_cable_m_s[0]],
+            "sp_body_m_s": list(sent[0]) if sent and sent[2] >= now else None,
+            "sp_yaw_rate_rad_s": sent[1] if sent and sent[2] >= now else None,
+            "contact": self.sensing.contact.contact, "legs": self.sensing.contact.in_legs_zone,
+        })
+
+    def _autopilot_texts(self) -> None:
+        texts = self.store.statustexts
+        total = self.store.statustext_total
+        new = min(total - self._texts_seen, len(texts))
+        for t in list(texts)[len(texts) - new:]:
+            self._log.info("autopilot.statustext", severity=t.severity, text=t.text)
+            self.recorder.decision("autopilot.statustext", {"severity": t.severity,
+                                                            "text": t.text})
+        self._texts_seen = total
+
+    def _decide(self, event: str, **fields: Any) -> None:
+        """A decision: logged with its reason, kept for the panel, written to the record."""
+        self._log.info(event, **fields)
+        self.recorder.decision(event, fields)
+        self._decisions.append(f"{event}: {fields.get('text', '')}")
+
+    # ==== the panel's API ==================================================================
+
+    def request_start(self, strategy: Strategy | str) -> StartResponse:
+        """Start a landing (refused, with reasons, unless every checklist item passes)."""
+        try:
+            strat = Strategy[strategy.upper()] if isinstance(strategy, str) else Strategy(strategy)
+        except (KeyError, ValueError):
+            return StartResponse(accepted=False, strategy=str(strategy),
+                                 reasons=[f"unknown strategy {strategy!r} (DLS or TSLS)"],
+                                 checklist=[], record_id=None)
+        now = self._clock()
+        items = self._checklist(now, strat)
+        failing = [i.text for i in items if not i.passed]
+        if failing:
+            self._decide("landing.start_refused", strategy=strat.name, reasons=failing,
+                         text="start refused: " + "; ".join(failing))
+            return StartResponse(accepted=False, strategy=strat.name, reasons=failing,
+                                 checklist=items, record_id=None)
+        self.sensing.tracker.lock()
+        mode = self._mode()
+        est = self._success(strat)
+        self._abort_request = None
+        self._alert = None
+        a = Attempt(strategy=strat, conductor_id=self.sensing.tracker.following_id,
+                     requested_t_s=now,
+                     timeline=self.validator.timeline, record_id=None,
+                     mode_before=mode_name(mode),
+                     engage_deadline_s=now + self.settings.watchdogs.mode_confirm_timeout_s,
+                     feed_accepted_at_start=self.validator.counters["accepted"],
+                     feed_rejected_at_start=self.validator.counters["rejected"],
+                     overruns_at_start=self.overruns)
+        self._attempt = a
+        a.record_id = self.recorder.start(strat.name, {
+            "conductor_id": a.conductor_id, "mode_before": a.mode_before,
+            "checklist": [i.model_dump() for i in items], "success_estimate": est.model_dump(),
+            "gating_table": self.table.path, "success_map": self.success_map.path})
+        self._core = init_state(1, strat, now)
+        self.activity = Activity.ENGAGING
+        self._decide("landing.start_accepted", strategy=strat.name, conductor=a.conductor_id,
+                     record_id=a.record_id,
+                     text=f"{strat.name} start accepted on conductor {a.conductor_id}"
+                          + ("" if mode == CopterMode.GUIDED else ": requesting GUIDED"))
+        if mode != CopterMode.GUIDED:
+            self._request_guided(now)
+        return StartResponse(accepted=True, strategy=strat.name, reasons=[], checklist=items,
+                             record_id=a.record_id)
+
+    def request_abort(self) -> AbortResponse:
+        """Abort whatever is under way (applied within one control tick)."""
+        act = self.activity
+        if act is Activity.IDLE:
+            return AbortResponse(accepted=False, activity=act, text="nothing to abort")
+        self._abort_request = "pilot_request"
+        self._decide("landing.abort_requested", activity=act.value,
+                     text=f"pilot abort requested while {act.value}")
+        return AbortResponse(accepted=True, activity=act, text="abort requested")
+
+    def select_conductor(self, conductor_id: int | None) -> SelectResponse:
+        """Choose the conductor to land on (None: the nearest); refused during a landing."""
+        if self.activity is not Activity.IDLE:
+            return SelectResponse(accepted=False, conductor_id=self.sensing.tracker.following_id,
+                                  text="cannot change the conductor during a landing")
+        if conductor_id is not None and not (isinstance(conductor_id, int)
+                                             and 0 <= conductor_id <= 65535):
+            return SelectResponse(accepted=False, conductor_id=self.sensing.tracker.following_id,
+                                  text=f"invalid conductor id {conductor_id!r}")
+        self.sensing.select(conductor_id)
+        self._decide("cable.selected", conductor=conductor_id,
+                     text=f"conductor {conductor_id if conductor_id is not None else 'auto'} "
+                          "selected")
+        return SelectResponse(accepted=True, conductor_id=conductor_id, text="selected")

@@ -1,0 +1,131 @@
+"""Helpers for the companion's tests: settings, a running service, condition waits."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import shutil
+import socket
+import subprocess
+import time
+import uuid
+from collections.abc import AsyncIterator, Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from companion.config import Settings, load_settings
+from companion.service import CompanionService
+
+BROKER_PORT = 1883
+
+
+def broker_up(port: int = BROKER_PORT) -> bool:
+    """A broker answers on 127.0.0.1:port."""
+    with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.5):
+        return True
+    return False
+
+
+@pytest.fixture
+def broker() -> int:
+    """The local Mosquitto's port (the test is skipped without one)."""
+    if not broker_up():
+        pytest.skip("no MQTT broker on 127.0.0.1:1883")
+    return BROKER_PORT
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class PrivateBroker:
+    """A Mosquitto of our own on an ephemeral port, which a test may kill and restart."""
+
+    def __init__(self, exe: str) -> None:
+        self.exe = exe
+        self.port = free_port()
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen([self.exe, "-p", str(self.port)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 5.0
+        while not broker_up(self.port):
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                self.kill()
+                pytest.skip("could not start a private mosquitto")
+            time.sleep(0.05)
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+
+
+@pytest.fixture
+def private_broker() -> Iterator[PrivateBroker]:
+    """A private broker, running (killed at the end of the test)."""
+    exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    if not Path(exe).exists():
+        pytest.skip("mosquitto binary not found")
+    b = PrivateBroker(exe)
+    b.start()
+    try:
+        yield b
+    finally:
+        b.kill()
+
+
+def vehicle_name() -> str:
+    """A vehicle id unique to this test (topics do not collide between tests)."""
+    return f"t{uuid.uuid4().hex[:10]}"
+
+
+def make_settings(tmp_path: Path, *, port: int, vehicle: str, mqtt_port: int = BROKER_PORT,
+                  **sections: dict[str, Any]) -> Settings:
+    """Settings for a service against a fake FCU: quick climb-out, lenient overrun limit
+    (the shared CI machine is loaded; the overrun test sets its own)."""
+    base: dict[str, dict[str, Any]] = {
+        "mavlink": {"url": f"tcp:127.0.0.1:{port}", "reconnect_min_s": 0.05,
+                    "reconnect_max_s": 0.5},
+        "mqtt": {"vehicle": vehicle, "port": mqtt_port, "reconnect_min_s": 0.05,
+                 "reconnect_max_s": 0.5, "keepalive_s": 2},
+        "records": {"directory": str(tmp_path / "records"), "flush_period_s": 0.2},
+        "watchdogs": {"overrun_abort_count": 1000},
+        "wind": {"filter_tau_s": 0.5},
+        "control": {"landing": {"climb_out_max_s": 1.5}},
+        "logging": {"format": "console"},
+    }
+    for name, values in sections.items():
+        base[name] = {**base.get(name, {}), **values}
+    return load_settings(environ={}, **base)
+
+
+async def wait_for(cond: Callable[[], Any], timeout_s: float, what: str,
+                   poll_s: float = 0.01) -> Any:
+    """Poll ``cond`` until it returns something truthy; TimeoutError naming ``what``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = cond()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s} s waiting for {what}")
+        await asyncio.sleep(poll_s)
+
+
+@contextlib.asynccontextmanager
+async def running(service: CompanionService) -> AsyncIterator[CompanionService]:
+    """Run the service's TaskGroup for the duration of the block."""
+    task = asyncio.create_task(service.run(), name="service")
+    try:
+        yield service
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            async with asyncio.timeout(5):
+                await task

@@ -1,0 +1,154 @@
+"""Validation of cable-pose messages: every rejection rule, the clock model, fuzzing."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.links.cable_pose import CablePose, CablePoseValidator, FeedLimits, Rejection
+
+
+def msg(seq: int, stamp: float, cables: list[dict[str, Any]] | None = None, **extra: Any) -> bytes:
+    body = {"v": 1, "stamp": stamp, "seq": seq,
+            "cables": cables if cables is not None else [
+                {"id": 0, "y": 0.3 + 0.001 * seq, "z": 2.0, "yaw": 0.05, "quality": 0.9}]}
+    body.update(extra)
+    return json.dumps(body).encode()
+
+
+def feed(v: CablePoseValidator, n: int, *, t0: float = 100.0, stamp0: float = 5.0,
+         period: float = 1 / 15, delay: float = 0.05, seq0: int = 0) -> list[Any]:
+    """n well-formed messages at 15 Hz; the sensor clock is offset by −95 s."""
+    return [v.submit(msg(seq0 + k, stamp0 + k * period), t0 + k * period + delay)
+            for k in range(n)]
+
+
+def test_valid_stream_accepted_with_measurement_time() -> None:
+    """A clean 15 Hz stream is accepted; t_meas is the stamp on our clock minus latency."""
+    v = CablePoseValidator(FeedLimits(sensor_latency_s=0.05))
+    out = feed(v, 20)
+    assert all(isinstance(p, CablePose) for p in out)
+    last = out[-1]
+    assert isinstance(last, CablePose)
+    # Offset learnt: t_recv − stamp = 95.05, measurement at stamp + 95.05 − 0.05.
+    assert math.isclose(last.t_meas_s, last.stamp_s + 95.0, abs_tol=1e-9)
+    assert v.counters["accepted"] == 20
+    assert v.counters["rejected"] == 0
+
+
+@pytest.mark.parametrize(("payload", "reason"), [
+    (b"{not json", Rejection.BAD_JSON),
+    (b"\xff\xfe garbage", Rejection.BAD_JSON),
+    (b"[1, 2, 3]", Rejection.BAD_SCHEMA),
+    (b'{"v": 1, "stamp": 6.0, "seq": 1}', Rejection.BAD_SCHEMA),
+    (b'{"v": 1, "stamp": "6", "seq": 1, "cables": []}', Rejection.BAD_SCHEMA),
+    (b'{"v": 1, "stamp": 6.0, "seq": true, "cables": []}', Rejection.BAD_SCHEMA),
+    (b'{"v": 1, "stamp": 6.0, "seq": 1, "cables": [{"id": 0, "y": 1}]}', Rejection.BAD_SCHEMA),
+    (b'{"v": 2, "stamp": 6.0, "seq": 1, "cables": []}', Rejection.BAD_VERSION),
+    (b'{"v": 1, "stamp": NaN, "seq": 1, "cables": []}', Rejection.NON_FINITE),
+    (msg(1, 6.0, [{"id": 0, "y": float("inf"), "z": 2, "yaw": 0, "quality": 1}]),
+     Rejection.NON_FINITE),
+    (msg(1, 6.0, [{"id": 0, "y": 1e300, "z": 2, "yaw": 0, "quality": 1}]),
+     Rejection.OUT_OF_BOUNDS),
+    (msg(1, 6.0, [{"id": 0, "y": 0, "z": 2, "yaw": 2.0, "quality": 1}]),
+     Rejection.OUT_OF_BOUNDS),
+    (msg(1, 6.0, [{"id": 0, "y": 0, "z": 2, "yaw": 0, "quality": 1.5}]),
+     Rejection.OUT_OF_BOUNDS),
+    (msg(1, 6.0, [{"id": 0, "y": 0, "z": 2, "yaw": 0, "quality": 1}] * 2),
+     Rejection.DUPLICATE_ID),
+    (msg(1, 6.0, [{"id": k, "y": 0, "z": 2, "yaw": 0, "quality": 1} for k in range(17)]),
+     Rejection.BAD_SCHEMA),
+    (b"x" * 10_000, Rejection.TOO_LARGE),
+])
+def test_malformed_messages_rejected_and_counted(payload: bytes, reason: Rejection) -> None:
+    """Each malformed message is refused with its reason and counted, never raised."""
+    v = CablePoseValidator()
+    assert v.submit(payload, 100.0) is reason
+    assert v.counters[reason.value] == 1
+    assert v.counters["rejected"] == 1
+
+
+def test_sequence_and_stamp_rules() -> None:
+    """Repeated or backwards seq, backwards stamps and floods are refused."""
+    v = CablePoseValidator()
+    feed(v, 5)                                           # seq 0..4, stamps 5.0..5.27
+    t = 100.0 + 5 / 15 + 0.05
+    assert v.submit(msg(4, 5.4), t) is Rejection.SEQ_BACKWARDS
+    assert v.submit(msg(2, 5.4), t) is Rejection.SEQ_BACKWARDS
+    assert v.submit(msg(6, 5.1), t) is Rejection.STAMP_BACKWARDS
+    assert v.submit(msg(7, 5.27 + 0.001), t) is Rejection.TOO_FAST
+    assert isinstance(v.submit(msg(8, 5.4), t), CablePose)
+
+
+def test_stale_and_future_stamps() -> None:
+    """A message delivered late (beyond max_delay of the best delay seen) is stale; one
+    stamped ahead of the clock model is refused without moving the model."""
+    v = CablePoseValidator(FeedLimits(max_delay_s=0.3, max_future_s=0.25))
+    feed(v, 10)
+    t = 100.0 + 10 / 15
+    assert v.submit(msg(10, 5.0 + 10 / 15), t + 0.05 + 0.5) is Rejection.STALE
+    assert v.submit(msg(11, 5.0 + 11 / 15 + 2.0), t + 0.1) is Rejection.FUTURE
+    assert isinstance(v.submit(msg(12, 5.0 + 12 / 15), 100.0 + 12 / 15 + 0.05), CablePose)
+
+
+def test_old_stamp_message_rejected() -> None:
+    """A replayed old message (old stamp, new seq) is refused."""
+    v = CablePoseValidator()
+    feed(v, 10)
+    assert v.submit(msg(50, 1.0), 101.0) is Rejection.STAMP_BACKWARDS
+
+
+def test_frozen_feed_detected() -> None:
+    """Fresh stamps with bit-identical values: refused as FROZEN after frozen_repeats."""
+    v = CablePoseValidator(FeedLimits(frozen_repeats=5))
+    same = [{"id": 0, "y": 0.3, "z": 2.0, "yaw": 0.05, "quality": 0.9}]
+    out = [v.submit(msg(k, 5.0 + k / 15, same), 100.0 + k / 15) for k in range(8)]
+    assert all(isinstance(p, CablePose) for p in out[:4])
+    assert out[4:] == [Rejection.FROZEN] * 4
+    moving = [{"id": 0, "y": 0.31, "z": 2.0, "yaw": 0.05, "quality": 0.9}]
+    assert isinstance(v.submit(msg(9, 5.0 + 9 / 15, moving), 100.0 + 9 / 15), CablePose)
+
+
+def test_restarted_publisher_resynchronises() -> None:
+    """seq and stamp starting again are refused until resync_after agree; then accepted on
+    a new timeline."""
+    v = CablePoseValidator(FeedLimits(resync_after=5))
+    feed(v, 30)
+    out = feed(v, 8, t0=110.0, stamp0=0.0, seq0=0)
+    assert out[:4] == [Rejection.SEQ_BACKWARDS] * 4
+    assert all(isinstance(p, CablePose) for p in out[4:])
+    assert v.timeline == 1
+    assert v.counters["resyncs"] == 1
+
+
+def test_unix_clock_mode() -> None:
+    """With synchronised UNIX stamps the delay is measured directly."""
+    v = CablePoseValidator(FeedLimits(stamp_clock="unix", max_delay_s=0.3))
+    ok = v.submit(msg(1, 1_700_000_000.0), 50.0, t_wall_s=1_700_000_000.08)
+    assert isinstance(ok, CablePose)
+    assert math.isclose(ok.t_meas_s, 50.0 - 0.08, abs_tol=1e-6)
+    assert v.submit(msg(2, 1_700_000_000.1), 51.0, 1_700_000_001.0) is Rejection.STALE
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c, max_size=5),
+    max_leaves=20)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.one_of(st.binary(max_size=600), json_values.map(lambda j: json.dumps(j).encode()),
+                 st.fixed_dictionaries({"v": st.integers(), "stamp": st.floats(),
+                                        "seq": st.integers(), "cables": json_values})
+                 .map(lambda j: json.dumps(j).encode())))
+def test_fuzz_never_raises(payload: bytes) -> None:
+    """Arbitrary payloads never raise; accepted + rejected always equals submitted."""
+    v = CablePoseValidator()
+    r = v.submit(payload, 10.0)
+    assert isinstance(r, CablePose | Rejection)
+    assert v.counters["accepted"] + v.counters["rejected"] == 1

@@ -1,0 +1,214 @@
+"""Every watchdog and yield path, triggered during a landing over real sockets, ends in a
+safe state: no setpoints after the reaction, the vehicle handed back, the companion idle."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+
+import pytest
+
+from companion.api import Activity
+from tests.companion.conftest import PrivateBroker, wait_for
+from tests.companion.fake_fcu import BRAKE, GUIDED, LOITER, FakeFcu
+from tests.companion.flight import after, assert_safe_end, flying, landing
+
+pytestmark = [pytest.mark.network, pytest.mark.asyncio]
+
+
+def abort_time(svc) -> float:  # type: ignore[no-untyped-def]
+    res = svc.last_result
+    assert res is not None
+    return next(p["t_s"] for p in res["phases"] if p["phase"] == "ABORT")
+
+
+async def finished(svc, timeout_s: float = 10.0) -> dict:  # type: ignore[no-untyped-def, type-arg]
+    await wait_for(lambda: svc.last_result is not None and svc.activity is Activity.IDLE,
+                   timeout_s, "the attempt to end with the companion idle")
+    return svc.last_result
+
+
+async def test_pilot_mode_change_stops_at_once(tmp_path: Path, broker: int) -> None:
+    """The pilot switches to LOITER mid-landing: streaming stops within one tick, the
+    companion sends no command of its own and goes idle."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        await wait_for(lambda: len(fcu.setpoints) > 10, 2.0, "setpoints streaming")
+        n_cmds = len(fcu.commands)
+        t0 = time.monotonic()
+        fcu.set_mode(LOITER)
+        res = await finished(svc, 3.0)
+        assert res["outcome"] == "pilot_took_over"
+        assert res["abort_cause"] == "pilot_mode_change"
+        await asyncio.sleep(0.3)                 # would any setpoint still come? (none may)
+        assert not after(fcu, t0 + 0.03)
+        assert all(c == 511 for _, c, _ in fcu.commands[n_cmds:])   # no mode change of ours
+        assert fcu.state.mode == LOITER
+        assert svc.activity is Activity.IDLE
+
+
+async def test_heartbeat_lost_zero_then_handback(tmp_path: Path, broker: int) -> None:
+    """The autopilot's heartbeat stops for 1.5 s: one zero setpoint, a mode change to
+    LOITER, nothing streamed after; idle once the heartbeat shows LOITER again."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        fcu.send_heartbeat = False
+        t_hb = fcu.last_heartbeat_t
+        await wait_for(lambda: fcu.state.mode == LOITER, 3.0, "the handback")
+        t_change = fcu.mode_changes[-1][0]
+        assert 1.5 <= t_change - t_hb < 1.7
+        before = [s for s in fcu.setpoints if s.t_s <= t_change]
+        assert before[-1].vel == (0.0, 0.0, 0.0)
+        assert before[-1].yaw_rate == 0.0
+        late = [s for s in after(fcu, t_hb + 1.5 + 0.03) if s.t_s <= t_change]
+        assert all(s.vel == (0.0, 0.0, 0.0) and s.yaw_rate == 0.0 for s in late)
+        fcu.send_heartbeat = True
+        res = await finished(svc, 3.0)
+        assert res["outcome"] == "heartbeat_lost"
+        assert not after(fcu, t_change + 0.05)
+
+
+async def test_cable_stale_aborts(tmp_path: Path, broker: int) -> None:
+    """The LiDAR stops: after 0.5 s the core aborts (CABLE_STALE), climbs out blind and
+    hands back."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        fcu.lidar = "off"
+        res = await finished(svc)
+        assert res["core_abort_reason"] == "CABLE_STALE"
+        last = svc.sensing.tracker.last
+        assert last is not None
+        assert 0.5 <= abort_time(svc) - last.t_meas_s < 0.6     # pose age 0.5 s, one tick
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+        assert fcu.state.mode == LOITER
+
+
+async def test_frozen_feed_aborts(tmp_path: Path, broker: int) -> None:
+    """Fresh stamps, repeated values: the feed is judged frozen and the landing aborts."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        fcu.lidar = "frozen"
+        res = await finished(svc)
+        assert res["abort_cause"] == "cable_frozen"
+        assert res["core_abort_reason"] == "CABLE_LOST"
+        assert svc.validator.counters["frozen"] >= 1
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+
+
+async def test_mqtt_disconnect_aborts(tmp_path: Path, private_broker: PrivateBroker) -> None:
+    """The broker dies mid-landing: the feed is declared dead, the landing aborts and the
+    vehicle is handed back (the climb-out is blind and timed)."""
+    async with flying(tmp_path, mqtt_port=private_broker.port) as (fcu, svc):
+        await landing(svc)
+        private_broker.kill()
+        res = await finished(svc)
+        assert res["abort_cause"] == "mqtt_disconnected"
+        assert res["core_abort_reason"] == "CABLE_LOST"
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+
+
+async def test_telemetry_stale_aborts(tmp_path: Path, broker: int) -> None:
+    """ATTITUDE/LOCAL_POSITION_NED stop while heartbeats continue: abort and handback."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        fcu.send_telemetry = False
+        res = await finished(svc)
+        assert res["abort_cause"] == "telemetry_stale"
+        fcu.send_telemetry = True
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+
+
+async def test_sustained_overrun_aborts(tmp_path: Path, broker: int) -> None:
+    """A starved event loop (40 ms blocks every 50 ms): overruns are counted, and 5 within
+    a second abort the landing."""
+    async with flying(tmp_path, watchdogs={"overrun_abort_count": 5}) as (fcu, svc):
+        await landing(svc)
+        stop = asyncio.Event()
+
+        async def hog() -> None:
+            while not stop.is_set():
+                time.sleep(0.04)                 # blocks the loop on purpose
+                await asyncio.sleep(0.01)
+
+        task = asyncio.create_task(hog())
+        try:
+            await wait_for(lambda: svc.last_result is not None
+                           or svc.activity is Activity.HANDING_BACK, 10.0, "the abort")
+        finally:
+            stop.set()
+            await task
+        res = await finished(svc)
+        assert res["abort_cause"] == "loop_overrun"
+        assert svc.overruns >= 5
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+
+
+async def test_pilot_abort_with_refused_mode_falls_back(tmp_path: Path, broker: int) -> None:
+    """The pilot's abort works at any moment; when the autopilot refuses LOITER the
+    handback falls back to BRAKE."""
+    async with flying(tmp_path, fcu={"refuse_modes": (LOITER,)}) as (fcu, svc):
+        await landing(svc)
+        assert svc.request_abort().accepted
+        res = await finished(svc)
+        assert res["core_abort_reason"] == "PILOT_ABORT"
+        assert res["abort_cause"] == "pilot_request"
+        assert fcu.state.mode == BRAKE
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+
+
+async def test_abort_while_engaging_and_when_idle(tmp_path: Path, broker: int) -> None:
+    """An abort before GUIDED is confirmed cancels the start; with nothing running it is
+    refused harmlessly."""
+    async with flying(tmp_path, fcu={"refuse_modes": (GUIDED,)}) as (fcu, svc):
+        assert not svc.request_abort().accepted
+        from tests.companion.flight import ready
+
+        await ready(svc)
+        assert svc.request_start("TSLS").accepted
+        res = await finished(svc, 4.0)
+        assert res["outcome"] == "engage_failed"
+        assert fcu.state.mode == LOITER
+        assert not fcu.setpoints
+
+
+async def test_gcs_heartbeats_do_not_count(tmp_path: Path, broker: int) -> None:
+    """A ground station's heartbeat (another sysid/compid, mode 0) forwarded onto the link
+    is not mistaken for a mode change, and does not keep a dead autopilot 'alive'."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        gcs = FakeFcu.__new__(FakeFcu)
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        frame = bytes(mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                           0, 0, 0).pack(mav))
+        del gcs
+        for _ in range(5):
+            assert fcu._writer is not None
+            fcu._writer.write(frame)
+            await asyncio.sleep(0.05)
+        assert svc.activity is Activity.LANDING
+        fcu.send_heartbeat = False
+        for _ in range(40):                      # 2 s of GCS heartbeats only
+            fcu._writer.write(frame)
+            await asyncio.sleep(0.05)
+        assert svc.activity is not Activity.LANDING
+        assert svc.endpoint.counters["rx_foreign_heartbeat"] >= 40
+
+
+async def test_publisher_offline_aborts(tmp_path: Path, broker: int) -> None:
+    """The LiDAR publisher's Last Will (``offline`` on its status topic) aborts at once,
+    before the pose even goes stale."""
+    import aiomqtt
+
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        fcu.lidar = "off"
+        async with aiomqtt.Client("127.0.0.1", broker) as c:
+            await c.publish(svc.feed.publisher_status_topic, b"offline", qos=1, retain=True)
+        res = await finished(svc)
+        assert res["abort_cause"] == "publisher_offline"
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+        async with aiomqtt.Client("127.0.0.1", broker) as c:          # clear the retained
+            await c.publish(svc.feed.publisher_status_topic, b"", qos=1, retain=True)
