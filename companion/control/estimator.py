@@ -239,6 +239,8 @@ def estimate(
     has_fix = state.meas_t_s > -np.inf
     new = (meas.valid & (meas_t > state.meas_t_s) & (age <= params.max_age_s) & (age >= 0.0)
            & np.isfinite(y_meas + h_meas + yaw_meas))
+    # An infinite/NaN age (no scan) is never fused; keep it out of the arithmetic too.
+    age = np.where(new, age, 0.0)
 
     # Cable-frame rates, using the predicted yaw error (the scan's before the first fix).
     yaw_pred = fold_half_pi(state.yaw_err_rad + psi_dot * dt)

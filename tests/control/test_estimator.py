@@ -223,3 +223,17 @@ class TestEstimate:
         """Out-of-range estimator parameters raise ParameterError at construction."""
         with pytest.raises(ParameterError):
             EstimatorParams(**bad)
+
+
+def test_missing_scan_with_infinite_age_keeps_the_prediction_without_warnings():
+    """A scan slot with age inf/NaN (no scan yet, or a dead feed) is not fused, raises no
+    floating-point warning (0 × inf) and leaves the dead-reckoned estimate finite."""
+    p = EstimatorParams()
+    st, out = estimate(p, init_estimator(1), _meas(1.0, 2.0, 0.0, age=0.05), _tel(), 0.0)
+    assert out.valid[0]
+    for k, age in enumerate((np.inf, np.nan)):
+        st, out = estimate(p, st, _meas(5.0, 5.0, 0.3, age=age), _tel(vel=(0.0, 0.1, 0.0)),
+                           0.02 * (k + 1))
+        assert np.isfinite(out.y_m[0])
+        assert np.isfinite(out.h_m[0])
+        assert out.h_m[0] == pytest.approx(2.0, abs=1e-9)
