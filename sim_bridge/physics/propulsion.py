@@ -258,11 +258,20 @@ def motor_step_t(P, omega_rad_s, pwm_us, dt_s):
     Ω̇ is the mean rate over the step, (Ω_new − Ω)/dt, so J_r Ω̇ dt is exactly the change of
     rotor angular momentum (the spin-up reaction conserves it); (Ω_cmd − Ω)/τ if dt ≤ 0.
     """
-    cmd = omega_command_t(P, pwm_us)
     if not dt_s > 0.0:
+        cmd = omega_command_t(P, pwm_us)
         return omega_rad_s, (cmd - omega_rad_s) / P.motor_tau_s
-    new = cmd + (omega_rad_s - cmd) * math.exp(-dt_s / P.motor_tau_s)
-    return new, (new - omega_rad_s) / dt_s
+    return motor_step_decay_t(P, omega_rad_s, pwm_us, math.exp(-dt_s / P.motor_tau_s),
+                              1.0 / dt_s)
+
+
+@jit
+def motor_step_decay_t(P, omega_rad_s, pwm_us, decay, inv_dt_s):
+    """``motor_step_t`` with the step's decay factor exp(−dt/τ) and 1/dt precomputed (the
+    vehicle computes them once per step for all eight motors)."""
+    cmd = omega_command_t(P, pwm_us)
+    new = cmd + (omega_rad_s - cmd) * decay
+    return new, (new - omega_rad_s) * inv_dt_s
 
 
 @jit

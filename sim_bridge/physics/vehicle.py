@@ -44,7 +44,7 @@ from sim_bridge.physics.llfc import (
 from sim_bridge.physics.propulsion import (
     PropulsionParams,
     hover_omega,
-    motor_step_t,
+    motor_step_decay_t,
     pair_wrench_t,
 )
 from sim_bridge.physics.quat import from_euler_t, rotate_inv_t, rotate_t
@@ -338,8 +338,10 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
     s.wind_ned_m_s[i, 2] = wd
     # motors (dom: scratch row for the rotor accelerations)
     omega = s.omega_rotor_rad_s[i]
+    decay = np.exp(-dt / P.propulsion.motor_tau_s)
+    inv_dt = 1.0 / dt
     for m in range(8):
-        w_new, dw = motor_step_t(P.propulsion, omega[m], s.pwm_us[i, m], dt)
+        w_new, dw = motor_step_decay_t(P.propulsion, omega[m], s.pwm_us[i, m], decay, inv_dt)
         omega[m] = w_new
         dom[m] = dw
     qw, qx, qy, qz = rb[6], rb[7], rb[8], rb[9]

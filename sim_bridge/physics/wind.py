@@ -402,22 +402,26 @@ def draw_wind_noise(rngs: Sequence[np.random.Generator], n_steps: int) -> np.nda
 @jit
 def wind_step_t(phi_i, chol_i, c_out_i, mean_i, axes_i, x_i, xi_i):
     """Advance one trajectory's (3, 4) state ``x_i`` in place with noise ``xi_i`` (3, 4),
-    then return its NED wind (wn, we, wd), m/s: mean + turbulence of the new state."""
+    then return its NED wind (wn, we, wd), m/s: mean + turbulence of the new state.
+
+    Uses the structure ``design_wind_filter`` guarantees (modal form): ``phi`` diagonal and
+    ``chol`` lower triangular (``test_filter_matrices_are_modal`` pins it), so a step costs
+    4 + 10 multiply-adds per component instead of 32.
+    """
     wn = mean_i[0]
     we = mean_i[1]
     wd = mean_i[2]
     for c in range(3):
-        n0 = 0.0
-        n1 = 0.0
-        n2 = 0.0
-        n3 = 0.0
-        for j in range(4):
-            xj = x_i[c, j]
-            ej = xi_i[c, j]
-            n0 += phi_i[c, 0, j] * xj + chol_i[c, 0, j] * ej
-            n1 += phi_i[c, 1, j] * xj + chol_i[c, 1, j] * ej
-            n2 += phi_i[c, 2, j] * xj + chol_i[c, 2, j] * ej
-            n3 += phi_i[c, 3, j] * xj + chol_i[c, 3, j] * ej
+        e0 = xi_i[c, 0]
+        e1 = xi_i[c, 1]
+        e2 = xi_i[c, 2]
+        e3 = xi_i[c, 3]
+        n0 = phi_i[c, 0, 0] * x_i[c, 0] + chol_i[c, 0, 0] * e0
+        n1 = phi_i[c, 1, 1] * x_i[c, 1] + (chol_i[c, 1, 0] * e0 + chol_i[c, 1, 1] * e1)
+        n2 = phi_i[c, 2, 2] * x_i[c, 2] + (chol_i[c, 2, 0] * e0 + chol_i[c, 2, 1] * e1
+                                           + chol_i[c, 2, 2] * e2)
+        n3 = phi_i[c, 3, 3] * x_i[c, 3] + (chol_i[c, 3, 0] * e0 + chol_i[c, 3, 1] * e1
+                                           + chol_i[c, 3, 2] * e2 + chol_i[c, 3, 3] * e3)
         x_i[c, 0] = n0
         x_i[c, 1] = n1
         x_i[c, 2] = n2

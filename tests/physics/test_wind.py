@@ -471,3 +471,15 @@ def test_misuse_raises_parameter_error():
         wind.von_karman_psd_spatial("x", 1.0, 1.0, 1.0)
     with pytest.raises(ParameterError):
         design_wind_filter_from(WindParams(), 0, 0.01)
+
+
+def test_filter_matrices_are_modal():
+    """design_wind_filter returns a diagonal Φ and a lower-triangular noise factor (the
+    structure wind_step_t relies on) for a spread of winds, heights and steps."""
+    for dt in (1 / 1000, 1 / 400, 1 / 50):
+        f = wind.design_wind_filter(
+            np.array([0.0, 1.4, 5.6, 12.0]), np.array([0.0, 90.0, 200.0, 359.0]),
+            np.array([0.0, 0.5, 1.0, 2.0]), np.array([3.0, 10.0, 20.0, 100.0]), dt)
+        eye = np.eye(4, dtype=bool)
+        assert np.all(f.phi[..., ~eye] == 0.0)
+        assert np.all(np.triu(f.chol, 1) == 0.0)
