@@ -107,6 +107,58 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     rep.set_defaults(func=_replay)
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from companion.demo import run_from_args
+
+    return run_from_args(args)
+
+
+def _panel(args: argparse.Namespace) -> int:
+    from companion.panel.main import run_from_args
+
+    return run_from_args(args)
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    # The options are declared here, not imported, so that building the parser imports
+    # nothing of the companion.
+    from pathlib import Path
+
+    demo = sub.add_parser(
+        "demo", help="the whole stack on this machine: fake FCU, MQTT broker (embedded), "
+                     "companion and pilot panel; --scripted flies a TSLS landing unattended")
+    demo.add_argument("--scripted", action="store_true",
+                      help="fly take-off → ready-to-align → TSLS landing with nobody at the "
+                           "panel, print the outcome and exit (0: landed successfully)")
+    demo.add_argument("--mqtt", default=None, metavar="HOST:PORT",
+                      help="use this MQTT broker (default: start an embedded one)")
+    demo.add_argument("--host", default="127.0.0.1",
+                      help="panel bind address (default 127.0.0.1; 0.0.0.0 for the field Wi-Fi)")
+    demo.add_argument("--port", type=int, default=8080,
+                      help="panel port (default 8080; 0: any free port)")
+    demo.add_argument("--token", default=None,
+                      help="pilot token (default: $LINELANDER_PANEL_TOKEN or a random one)")
+    demo.add_argument("--strategy", default="TSLS", choices=("TSLS", "DLS"),
+                      help="strategy of the scripted landing (default TSLS)")
+    demo.add_argument("--wind-kmh", type=float, default=5.0,
+                      help="mean crosswind, km/h (default 5)")
+    demo.add_argument("--sigma-kmh", type=float, default=1.0,
+                      help="turbulence standard deviation, km/h (default 1)")
+    demo.add_argument("--seed", type=int, default=3, help="simulator seed (default 3)")
+    demo.add_argument("--records", type=Path, default=None, metavar="DIR",
+                      help="flight-record folder (default: a fresh temporary folder)")
+    demo.add_argument("--timeout-s", type=float, default=300.0,
+                      help="give up the scripted flight after this long (default 300 s)")
+    demo.add_argument("-v", "--verbose", action="store_true", help="the services' info logs")
+    demo.set_defaults(func=_demo)
+    panel = sub.add_parser(
+        "panel", help="the companion service with its pilot panel (LINELANDER_PANEL_* "
+                      "variables: host, port, token)")
+    panel.add_argument("--config", default=None, metavar="FILE",
+                       help="companion settings file (as for `linelander companion`)")
+    panel.set_defaults(func=_panel)
+
+
 def _add_envelope(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     # envelope.cli imports only argparse at module level; each action imports the study.
     from envelope.cli import add_arguments
@@ -134,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     hover.set_defaults(func=_hover)
     _add_companion(sub)
     _add_sim(sub)
+    _add_demo(sub)
     _add_envelope(sub)
     return parser
 

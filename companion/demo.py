@@ -1,0 +1,429 @@
+"""``linelander demo``: the whole stack on one machine, nothing to install by hand.
+
+It starts, in this order:
+
+1. an MQTT broker — an embedded amqtt one on a free loopback port, unless ``--mqtt
+   HOST:PORT`` names one;
+2. the fake FCU (``linelander sim``, its own process): ArduPilot Copter over MAVLink TCP
+   next to a power line, with a simulated LiDAR publishing cable poses;
+3. the companion service (in this process);
+4. the pilot panel (FastAPI + uvicorn, in this process), whose URL and token it prints;
+5. a small ground station that arms, takes off and flies to the ready-to-align spot
+   (0.8 m beside the conductor, 2 m above it), then LOITERs — what the pilot would do.
+
+Then the pilot slides to start a landing on the panel. With ``--scripted`` nobody has to:
+the demo asks the panel's own API to start a TSLS landing, waits for the outcome, prints
+it as one JSON line and exits 0 on a successful landing (1 otherwise, 2 on a setup error).
+
+The options are declared in :mod:`linelander_cli` (building the parser imports no
+companion code). This module is a development tool: it imports the simulator's command line (as a
+subprocess) and is never imported by the flight code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import http.cookiejar
+import json
+import socket
+import sys
+import tempfile
+import time
+import urllib.request
+from collections.abc import AsyncIterator, Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from companion.service import CompanionService
+
+__all__ = ["run_from_args"]
+
+GUIDED, LOITER = 4, 5
+START_EAST_M = 5.0
+READY_Y_M, READY_H_M = 0.8, 2.0
+VEHICLE = "demo"
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run the demo; returns the exit status."""
+    from companion.errors import ConfigError
+    from companion.logs import configure_logging
+
+    configure_logging("console", "info" if args.verbose else "error", stream=sys.stderr)
+    try:
+        return asyncio.run(_main(args))
+    except (ConfigError, ValueError, OSError, TimeoutError) as exc:
+        print(f"linelander demo: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+# ---- pieces ---------------------------------------------------------------------------------
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host:
+        host, port = text, "1883"
+    try:
+        return host, int(port)
+    except ValueError as exc:
+        raise ValueError(f"--mqtt: not HOST:PORT: {text!r}") from exc
+
+
+@contextlib.asynccontextmanager
+async def embedded_broker(port: int) -> AsyncIterator[int]:
+    """An amqtt broker on 127.0.0.1:port, anonymous, for the duration of the block."""
+    from amqtt.broker import Broker
+
+    broker = Broker({
+        "listeners": {"default": {"type": "tcp", "bind": f"127.0.0.1:{port}"}},
+        "plugins": {"amqtt.plugins.authentication.AnonymousAuthPlugin":
+                    {"allow_anonymous": True}},
+    })
+    async with asyncio.timeout(10.0):
+        await broker.start()
+    try:
+        yield port
+    finally:
+        with contextlib.suppress(Exception):
+            async with asyncio.timeout(5.0):
+                await broker.shutdown()
+
+
+async def _port_open(port: int, timeout_s: float, proc: asyncio.subprocess.Process) -> None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.2):
+            return
+        if proc.returncode is not None:
+            raise OSError(f"the simulator exited with status {proc.returncode}")
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the simulator did not open TCP {port} in {timeout_s} s")
+        await asyncio.sleep(0.1)
+
+
+@contextlib.asynccontextmanager
+async def simulator(port: int, mqtt: tuple[str, int], log: Path,
+                    args: argparse.Namespace) -> AsyncIterator[asyncio.subprocess.Process]:
+    """``linelander sim`` in its own process, MAVLink on TCP ``port``."""
+    with log.open("wb") as out:
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "linelander_cli", "sim", "--tcp", f"127.0.0.1:{port}",
+            "--udp-out", "none", "--mqtt", f"{mqtt[0]}:{mqtt[1]}", "--vehicle", VEHICLE,
+            "--wind-kmh", str(args.wind_kmh), "--sigma-kmh", str(args.sigma_kmh),
+            "--seed", str(args.seed), "--start-east-m", str(START_EAST_M), "--log-json",
+            stdout=out, stderr=asyncio.subprocess.STDOUT)
+    try:
+        await _port_open(port, 90.0, proc)
+        yield proc
+    finally:
+        if proc.returncode is None:
+            proc.terminate()
+            try:
+                async with asyncio.timeout(10.0):
+                    await proc.wait()
+            except TimeoutError:
+                proc.kill()
+                await proc.wait()
+
+
+def sim_verdict(log: Path) -> dict[str, Any] | None:
+    """The simulator's touchdown verdict (its ``world.cable_contact`` event), if any."""
+    with contextlib.suppress(OSError):
+        for line in log.read_text(errors="replace").splitlines():
+            with contextlib.suppress(ValueError):
+                ev = json.loads(line)
+                if isinstance(ev, dict) and ev.get("event") == "world.cable_contact":
+                    return ev
+    return None
+
+
+class GroundStation:
+    """A minimal MAVLink ground station (sysid 255): arm, take off, fly, change mode."""
+
+    def __init__(self, port: int) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        self.port = port
+        self.m = mavlink
+        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav.robust_parsing = True
+        self.last: dict[str, Any] = {}
+        self._writer: asyncio.StreamWriter | None = None
+        self._tasks: list[asyncio.Task[None]] = []
+
+    async def __aenter__(self) -> GroundStation:
+        async with asyncio.timeout(5.0):
+            reader, self._writer = await asyncio.open_connection("127.0.0.1", self.port)
+        self._tasks = [asyncio.create_task(self._read(reader), name="gcs-read"),
+                       asyncio.create_task(self._beat(), name="gcs-beat")]
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await t
+        if self._writer is not None:
+            self._writer.close()
+
+    async def _read(self, reader: asyncio.StreamReader) -> None:
+        while data := await reader.read(65536):
+            for msg in self.mav.parse_buffer(data) or []:
+                if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
+                    self.last[msg.get_type()] = msg
+
+    async def _beat(self) -> None:
+        m, k = self.m, 0
+        while True:
+            if k % 5 == 0:
+                self.send(self.mav.heartbeat_encode(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID,
+                                                    0, 0, 0))
+            # the pilot's sticks, centred (5 Hz RC override)
+            self.send(self.mav.rc_channels_override_encode(
+                1, 1, 1500, 1500, 1500, 1500, *([65535] * 4), *([0] * 10)))
+            k += 1
+            await asyncio.sleep(0.2)
+
+    def send(self, msg: Any) -> None:
+        if self._writer is not None:
+            self._writer.write(bytes(msg.pack(self.mav)))
+
+    def command(self, cmd: int, *p: float) -> None:
+        params = [float(x) for x in p] + [0.0] * (7 - len(p))
+        self.send(self.mav.command_long_encode(1, 1, cmd, 0, *params))
+
+    def set_mode(self, mode: int) -> None:
+        self.command(self.m.MAV_CMD_DO_SET_MODE, self.m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+
+    def goto_local(self, north_m: float, east_m: float, down_m: float) -> None:
+        self.send(self.mav.set_position_target_local_ned_encode(
+            0, 1, 1, self.m.MAV_FRAME_LOCAL_NED, 3576, north_m, east_m, down_m,
+            0, 0, 0, 0, 0, 0, 0, 0))
+
+    def mode(self) -> int | None:
+        hb = self.last.get("HEARTBEAT")
+        return None if hb is None else int(hb.custom_mode)
+
+    def armed(self) -> bool:
+        hb = self.last.get("HEARTBEAT")
+        return bool(hb and hb.base_mode & self.m.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def position(self) -> tuple[float, float, float] | None:
+        lp = self.last.get("LOCAL_POSITION_NED")
+        return None if lp is None else (float(lp.x), float(lp.y), float(lp.z))
+
+
+async def wait_for(cond: Callable[[], Any], timeout_s: float, what: str,
+                   poll_s: float = 0.05, action: Callable[[], None] | None = None,
+                   every_s: float = 0.5) -> Any:
+    """Poll ``cond`` (repeating ``action`` every ``every_s``) until truthy, or TimeoutError."""
+    deadline = time.monotonic() + timeout_s
+    next_action = time.monotonic()
+    while True:
+        value = cond()
+        if value:
+            return value
+        now = time.monotonic()
+        if now > deadline:
+            raise TimeoutError(f"timed out after {timeout_s:g} s waiting for {what}")
+        if action is not None and now >= next_action:
+            action()
+            next_action = now + every_s
+        await asyncio.sleep(poll_s)
+
+
+async def fly_to_ready_spot(gcs: GroundStation, svc: CompanionService) -> None:
+    """Arm, take off, fly beside the conductor, trim the height on the LiDAR, LOITER."""
+    await wait_for(lambda: gcs.mode() is not None, 15.0, "the autopilot heartbeat")
+    gcs.command(gcs.m.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 1e5)     # LOCAL_POSITION_NED 10 Hz
+    await wait_for(lambda: gcs.mode() == GUIDED, 30.0, "GUIDED (GPS lock)",
+                   action=lambda: gcs.set_mode(GUIDED))
+    await wait_for(gcs.armed, 15.0, "arming",
+                   action=lambda: gcs.command(gcs.m.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    gcs.command(gcs.m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 21.5)
+    await wait_for(lambda: (p := gcs.position()) is not None and -p[2] > 20.5, 60.0,
+                   "the take-off")
+    p = gcs.position()
+    assert p is not None
+    gcs.goto_local(p[0], READY_Y_M - START_EAST_M, p[2])
+    await wait_for(lambda: svc.snapshot().pose.valid, 30.0, "the conductor in view")
+    for _ in range(3):                                  # trim the height on the LiDAR
+        await asyncio.sleep(2.0)
+        pose, p = svc.snapshot().pose, gcs.position()
+        if pose.h_m is not None and p is not None:
+            gcs.goto_local(p[0], READY_Y_M - START_EAST_M, p[2] - (READY_H_M - pose.h_m))
+
+    def in_ready_spot() -> bool:
+        s = svc.snapshot().pose
+        return (s.y_m is not None and s.h_m is not None and abs(s.y_m - READY_Y_M) < 0.3
+                and abs(s.h_m - READY_H_M) < 0.3)
+
+    await wait_for(in_ready_spot, 30.0, "the ready-to-align spot")
+    await wait_for(lambda: gcs.mode() == LOITER, 10.0, "LOITER",
+                   action=lambda: gcs.set_mode(LOITER))
+
+
+class PanelClient:
+    """The panel's HTTP API, as the page calls it (stdlib only; call from a thread)."""
+
+    def __init__(self, base_url: str) -> None:
+        self.base = base_url.rstrip("/")
+        self.opener = urllib.request.build_opener(
+            urllib.request.HTTPCookieProcessor(http.cookiejar.CookieJar()))
+
+    def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
+        data = None if body is None else json.dumps(body).encode()
+        req = urllib.request.Request(self.base + path, data=data, method=method,
+                                     headers={"Content-Type": "application/json",
+                                              "X-Linelander-Panel": "1"})
+        with self.opener.open(req, timeout=10.0) as resp:
+            return json.loads(resp.read())
+
+
+def _settings(args: argparse.Namespace, fcu_port: int, mqtt: tuple[str, int],
+              records: Path) -> Any:
+    from companion.config import load_settings
+
+    return load_settings(
+        mavlink={"url": f"tcp:127.0.0.1:{fcu_port}", "reconnect_min_s": 0.05,
+                 "reconnect_max_s": 0.5},
+        mqtt={"vehicle": VEHICLE, "host": mqtt[0], "port": mqtt[1], "reconnect_min_s": 0.05,
+              "reconnect_max_s": 0.5, "keepalive_s": 5},
+        records={"directory": str(records)},
+        # A demo machine may be busy (the simulator runs beside us): count overruns, but
+        # do not abort on them as the flight default does.
+        watchdogs={"overrun_abort_count": 1000},
+        wind={"filter_tau_s": 0.5},
+        logging={"format": "console", "level": "info" if args.verbose else "error"},
+    )
+
+
+# ---- the program ----------------------------------------------------------------------------
+
+async def _main(args: argparse.Namespace) -> int:
+    async with contextlib.AsyncExitStack() as stack:
+        if args.mqtt:
+            mqtt = _address(args.mqtt)
+        else:
+            mqtt = ("127.0.0.1", await stack.enter_async_context(
+                embedded_broker(_free_port())))
+        if args.records is None:
+            run_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(
+                prefix="linelander-demo-")))
+            records = run_dir / "records"
+        else:
+            records = args.records
+            run_dir = records
+            run_dir.mkdir(parents=True, exist_ok=True)
+        sim_log = run_dir / "sim.jsonl"
+        fcu_port = _free_port()
+        print(f"linelander demo: broker {mqtt[0]}:{mqtt[1]}"
+              f"{'' if args.mqtt else ' (embedded)'}, simulator on tcp:127.0.0.1:{fcu_port}",
+              flush=True)
+        await stack.enter_async_context(simulator(fcu_port, mqtt, sim_log, args))
+        return await _with_stack(args, stack, fcu_port, mqtt, records, sim_log)
+    return 2                                             # pragma: no cover (unreachable)
+
+
+async def _with_stack(args: argparse.Namespace, stack: contextlib.AsyncExitStack,
+                      fcu_port: int, mqtt: tuple[str, int], records: Path,
+                      sim_log: Path) -> int:
+    from pydantic import SecretStr
+
+    from companion.panel.server import PanelServer
+    from companion.panel.settings import PanelSettings
+    from companion.service import CompanionService
+
+    svc = CompanionService(_settings(args, fcu_port, mqtt, records))
+    panel_cfg = PanelSettings()
+    panel_cfg = panel_cfg.model_copy(update={"host": args.host, "port": args.port})
+    if args.token:
+        panel_cfg = PanelSettings(**{**panel_cfg.model_dump(exclude={"token"}),
+                                     "token": SecretStr(args.token)})
+    service_task = asyncio.create_task(svc.run(), name="companion")
+
+    async def _stop_service() -> None:
+        service_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            async with asyncio.timeout(5.0):
+                await service_task
+
+    stack.push_async_callback(_stop_service)
+    panel = await stack.enter_async_context(PanelServer(svc, panel_cfg))
+    print(f"panel:  {panel.url}\ntoken:  {panel.token}", flush=True)
+    gcs = await stack.enter_async_context(GroundStation(fcu_port))
+    print("ground station: take-off and flight to the ready-to-align spot ...", flush=True)
+    await _race(fly_to_ready_spot(gcs, svc), service_task)
+    print(f"ready: {READY_Y_M} m beside the conductor, {READY_H_M} m above it, LOITER",
+          flush=True)
+    if not args.scripted:
+        print("slide to start a landing on the panel; Ctrl-C stops the demo", flush=True)
+        await service_task
+        return 0
+    return await _race(_scripted_landing(args, svc, panel.url, panel.token, sim_log), service_task)
+
+
+async def _race(work: Any, service_task: asyncio.Task[None]) -> Any:
+    """Await ``work``; if the service stops first, raise its error."""
+    job = asyncio.ensure_future(work)
+    done, _ = await asyncio.wait({job, service_task}, return_when=asyncio.FIRST_COMPLETED)
+    if job in done:
+        return job.result()
+    job.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await job
+    service_task.result()
+    raise OSError("the companion service stopped")
+
+
+async def _scripted_landing(args: argparse.Namespace, svc: CompanionService, url: str,
+                            token: str, sim_log: Path) -> int:
+    from companion.api import Activity
+
+    client = PanelClient(url)
+    await asyncio.to_thread(client.call, "POST", "/api/login", {"token": token})
+
+    def checklist_ok() -> bool:
+        return all(i.passed for i in svc.snapshot().checklist)
+
+    try:
+        await wait_for(checklist_ok, 30.0, "the start checklist to pass")
+    except TimeoutError as exc:
+        failing = [i.text for i in svc.snapshot().checklist if not i.passed]
+        raise TimeoutError(f"{exc}: still failing {failing}") from exc
+    print(f"panel: start {args.strategy} (slide-to-confirm, scripted)", flush=True)
+    start = await asyncio.to_thread(client.call, "POST", "/api/landing/start",
+                                    {"strategy": args.strategy})
+    if not start["accepted"]:
+        print(json.dumps({"outcome": "refused", "reasons": start["reasons"]}), flush=True)
+        return 1
+    await wait_for(lambda: svc.last_result is not None, args.timeout_s, "the landing",
+                   poll_s=0.1)
+    await wait_for(lambda: svc.activity is Activity.IDLE, 15.0, "idle after the landing")
+    result = svc.last_result or {}
+    verdict = None
+    with contextlib.suppress(TimeoutError):
+        verdict = await wait_for(lambda: sim_verdict(sim_log), 5.0, "the simulator verdict")
+    ok = result.get("outcome") == "landed" and bool(result.get("success"))
+    summary = {
+        "outcome": result.get("outcome"), "success": result.get("success"),
+        "strategy": args.strategy, "phases": [p.get("phase") for p in result.get("phases", [])],
+        "record_id": start.get("record_id"),
+        "simulator_verdict": verdict.get("verdict") if verdict else None,
+    }
+    print(json.dumps(summary), flush=True)
+    print("landed successfully" if ok else "the landing did not succeed", flush=True)
+    return 0 if ok else 1
+

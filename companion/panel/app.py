@@ -1,0 +1,294 @@
+"""``create_app(service, settings)``: the pilot panel's HTTP API and state WebSocket.
+
+Each route is one call into the service (or one read of its loaded data) returning a
+pydantic model. Access: ``POST /api/login`` with the pilot token sets an HttpOnly,
+SameSite=Strict session cookie; every other ``/api`` route and ``/ws/state`` refuse
+without it (401 / WebSocket close before accept). Wrong tokens are rate-limited per client
+address (429 with Retry-After). Requests and WebSocket handshakes carrying a foreign
+``Origin`` are refused (403), and so are POSTs without the ``X-Linelander-Panel: 1`` header
+(CSRF); there is no CORS at all. ``/healthz`` answers loopback
+clients (the container HEALTHCHECK) without a session, others need one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import time
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+from fastapi import Depends, FastAPI, HTTPException, Query, Request, Response, WebSocket
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.websockets import WebSocketDisconnect
+
+from companion.api import (
+    AbortResponse,
+    Health,
+    RecordView,
+    SelectResponse,
+    Snapshot,
+    StartResponse,
+)
+from companion.control.phases import Strategy
+from companion.errors import RecordError
+from companion.panel.auth import COOKIE, LoginLimiter, Sessions, token_matches
+from companion.panel.models import (
+    ConfigView,
+    Geometry,
+    LoginRequest,
+    RecordDetail,
+    SelectRequest,
+    SessionView,
+    StartRequest,
+    SuccessGrid,
+)
+from companion.panel.settings import PanelSettings
+from companion.records import load_record
+
+if TYPE_CHECKING:
+    from companion.service import CompanionService
+
+__all__ = ["CSRF_HEADER", "CSRF_VALUE", "create_app"]
+
+CSRF_HEADER, CSRF_VALUE = "X-Linelander-Panel", "1"
+"""Every state-changing request must carry this header: a cross-site form or fetch cannot
+set it without a CORS preflight, which this app never grants (CSRF guard on top of the
+SameSite=Strict cookie)."""
+_LOOPBACK = frozenset({"127.0.0.1", "::1", "localhost", "testclient"})
+_CSP = ("default-src 'self'; connect-src 'self'; img-src 'self' data:; style-src 'self'; "
+        "script-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
+
+
+def _origin_ok(origin: str | None, host: str | None, allowed: tuple[str, ...]) -> bool:
+    """No Origin (not a browser) or the page's own origin or an allowed one."""
+    if origin is None:
+        return True
+    if origin in allowed:
+        return True
+    return host is not None and origin in (f"http://{host}", f"https://{host}")
+
+
+def create_app(service: CompanionService, settings: PanelSettings | None = None, *,
+               clock: Callable[[], float] = time.monotonic) -> FastAPI:
+    """The panel app over a (running or not) service."""
+    cfg = (settings or PanelSettings()).with_token()
+    assert cfg.token is not None
+    token = cfg.token.get_secret_value()
+    sessions = Sessions(cfg.session_ttl_s, clock)
+    limiter = LoginLimiter(cfg.login_max_failures, cfg.login_window_s, clock)
+    period_s = 1.0 / cfg.ws_rate_hz
+
+    app = FastAPI(title="linelander pilot panel", version="0.1.0",
+                  description=__doc__, docs_url="/api/docs", redoc_url=None,
+                  openapi_url="/api/openapi.json",
+                  responses={400: {"description": "unparsable request body"},
+                             403: {"description": "foreign Origin or no CSRF header"}})
+    app.state.panel_settings = cfg
+    app.state.sessions = sessions
+
+    @app.middleware("http")
+    async def _guard(request: Request,
+                     call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        if request.method not in ("GET", "HEAD", "OPTIONS"):
+            if not _origin_ok(request.headers.get("origin"), request.headers.get("host"),
+                              cfg.allowed_origins):
+                return JSONResponse({"detail": "foreign origin"}, status_code=403)
+            if request.headers.get(CSRF_HEADER) != CSRF_VALUE:
+                return JSONResponse({"detail": f"missing header {CSRF_HEADER}"},
+                                    status_code=403)
+        response = await call_next(request)
+        response.headers["Content-Security-Policy"] = _CSP
+        response.headers["X-Content-Type-Options"] = "nosniff"
+        response.headers["Referrer-Policy"] = "no-referrer"
+        response.headers["Cache-Control"] = "no-store"
+        return response
+
+    def session(request: Request) -> str:
+        sid = request.cookies.get(COOKIE)
+        if not sessions.valid(sid):
+            raise HTTPException(401, "log in first")
+        assert sid is not None
+        return sid
+
+    authed = [Depends(session)]
+
+    # ---- session -------------------------------------------------------------------------
+
+    @app.post("/api/login", tags=["session"], responses={401: {}, 429: {}})
+    def login(body: LoginRequest, request: Request, response: Response) -> SessionView:
+        """Exchange the pilot token for a session cookie (rate-limited on failures)."""
+        client = request.client.host if request.client else "?"
+        wait_s = limiter.blocked_for_s(client)
+        if wait_s > 0:
+            raise HTTPException(429, "too many failed logins",
+                                headers={"Retry-After": str(math.ceil(wait_s))})
+        if not token_matches(body.token, token):
+            limiter.failed(client)
+            raise HTTPException(401, "wrong token")
+        limiter.succeeded(client)
+        response.set_cookie(COOKIE, sessions.open(), max_age=int(cfg.session_ttl_s),
+                            httponly=True, samesite="strict", secure=cfg.cookie_secure,
+                            path="/")
+        return SessionView(authenticated=True)
+
+    @app.post("/api/logout", tags=["session"], dependencies=authed, responses={401: {}})
+    def logout(request: Request, response: Response) -> SessionView:
+        """End this session."""
+        sessions.close(request.cookies.get(COOKIE))
+        response.delete_cookie(COOKIE, path="/")
+        return SessionView(authenticated=False)
+
+    @app.get("/api/session", tags=["session"], dependencies=authed, responses={401: {}})
+    def whoami() -> SessionView:
+        """200 while the session is valid."""
+        return SessionView(authenticated=True)
+
+    # ---- state and commands --------------------------------------------------------------
+
+    @app.get("/api/state", tags=["state"], dependencies=authed, responses={401: {}})
+    def state() -> Snapshot:
+        """Everything the panel shows, now (the WebSocket pushes the same)."""
+        return service.snapshot()
+
+    @app.post("/api/landing/start", tags=["commands"], dependencies=authed,
+              responses={401: {}})
+    def start(body: StartRequest) -> StartResponse:
+        """Start a landing (refused with reasons unless every checklist item passes)."""
+        return service.request_start(body.strategy)
+
+    @app.post("/api/landing/abort", tags=["commands"], dependencies=authed,
+              responses={401: {}})
+    def abort() -> AbortResponse:
+        """Abort whatever is under way, at any moment."""
+        return service.request_abort()
+
+    @app.post("/api/conductor", tags=["commands"], dependencies=authed, responses={401: {}})
+    def conductor(body: SelectRequest) -> SelectResponse:
+        """Choose the conductor to land on (null: the nearest)."""
+        return service.select_conductor(body.conductor_id)
+
+    # ---- read-only data ------------------------------------------------------------------
+
+    @app.get("/api/config", tags=["data"], dependencies=authed, responses={401: {}})
+    def config() -> ConfigView:
+        """The effective settings (read-only, secrets masked)."""
+        return ConfigView(
+            settings=service.settings.model_dump(mode="json"),
+            gating_table=str(service.table.path),
+            gating_table_placeholder=service.table.placeholder,
+            success_map=str(service.success_map.path),
+            success_map_placeholder=service.success_map.placeholder,
+            panel=cfg.model_dump(mode="json", exclude={"token", "web_dir"}))
+
+    @app.get("/api/geometry", tags=["data"], dependencies=authed, responses={401: {}})
+    def geometry() -> Geometry:
+        """Legs zone, intermediate-target zone and ready zone for the y–z view."""
+        g, gate = service.settings.geometry, service.table.gate
+        rz = service.settings.gating.ready_zone
+        return Geometry(
+            legs_half_width_m=g.legs_zone_half_width_m, legs_top_h_m=g.cage_bottom_z_m,
+            legs_mouth_h_m=g.legs_bottom_z_m, cable_radius_m=g.cable_radius_m,
+            target_y_m=gate.target_y_m, target_h_m=gate.target_h_m,
+            zone_y_min_m=gate.zone_y_min_m, zone_y_max_m=gate.zone_y_max_m,
+            zone_h_min_m=gate.zone_h_min_m, zone_h_max_m=gate.zone_h_max_m,
+            ready_y_min_m=rz.y_min_m, ready_y_max_m=rz.y_max_m, ready_h_min_m=rz.h_min_m,
+            ready_h_max_m=rz.h_max_m)
+
+    @app.get("/api/success-map", tags=["data"], dependencies=authed, responses={401: {}})
+    def success_map(strategy: Literal["TSLS", "DLS"] = "TSLS",
+                    wind_m_s: Annotated[float | None, Query(ge=0.0, le=50.0)] = None
+                    ) -> SuccessGrid:
+        """The success map of a strategy at a wind (default: the current wind estimate)."""
+        return _success_grid(service, Strategy[strategy], wind_m_s)
+
+    @app.get("/api/records", tags=["data"], dependencies=authed, responses={401: {}})
+    def records() -> list[RecordView]:
+        """The flight records, newest first."""
+        return service.records()
+
+    @app.get("/api/records/{record_id}", tags=["data"], dependencies=authed,
+             responses={401: {}, 404: {}})
+    def record(record_id: str,
+               limit: Annotated[int, Query(ge=0, le=100_000)] = 2000) -> RecordDetail:
+        """One flight record (its ticks capped at ``limit``)."""
+        found = next((r for r in service.records() if r.record_id == record_id), None)
+        if found is None:
+            raise HTTPException(404, "no such record")
+        try:
+            ticks, decisions, result = load_record(Path(found.path))
+        except RecordError as exc:
+            raise HTTPException(404, f"record unreadable: {exc}") from exc
+        return RecordDetail(record_id=record_id, result=result, decisions=decisions,
+                            ticks=ticks[:limit], ticks_total=len(ticks))
+
+    @app.get("/healthz", tags=["health"], responses={401: {}, 503: {"model": Health}})
+    def healthz(request: Request, response: Response) -> Health:
+        """True liveness (heartbeat age, MQTT, control tick age): 200 ok, 503 not.
+        Loopback clients need no session (the container HEALTHCHECK)."""
+        host = request.client.host if request.client else None
+        if host not in _LOOPBACK:
+            session(request)
+        h = service.health()
+        if not h.ok:
+            response.status_code = 503
+        return h
+
+    # ---- the state stream ----------------------------------------------------------------
+
+    @app.websocket("/ws/state")
+    async def ws_state(ws: WebSocket) -> None:
+        """The snapshot as JSON at ``ws_rate_hz`` (session cookie and own Origin needed)."""
+        if not _origin_ok(ws.headers.get("origin"), ws.headers.get("host"),
+                          cfg.allowed_origins):
+            await ws.close(code=1008, reason="foreign origin")
+            return
+        if not sessions.valid(ws.cookies.get(COOKIE)):
+            await ws.close(code=1008, reason="log in first")
+            return
+        await ws.accept()
+        sid = ws.cookies.get(COOKIE)
+        with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+            deadline = time.monotonic()
+            while sessions.valid(sid):
+                async with asyncio.timeout(5.0):
+                    await ws.send_text(service.snapshot().model_dump_json())
+                deadline = max(deadline + period_s, time.monotonic())
+                await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+            await ws.close(code=1008, reason="session ended")
+
+    index = cfg.web_dir / "index.html"
+
+    @app.get("/", include_in_schema=False)
+    def page() -> FileResponse:
+        """The panel page (public: it holds no data)."""
+        if not index.is_file():
+            raise HTTPException(404, f"no panel page at {index}")
+        return FileResponse(index)
+
+    # Under /assets, not /: a mount at / would answer a wrong method on an API path itself.
+    if cfg.web_dir.is_dir():
+        app.mount("/assets", StaticFiles(directory=cfg.web_dir), name="assets")
+    return app
+
+
+def _success_grid(service: CompanionService, strategy: Strategy,
+                  wind_m_s: float | None) -> SuccessGrid:
+    smap = service.success_map
+    if wind_m_s is None:
+        w = service.snapshot().wind.used_m_s
+        wind_m_s = w if w is not None and math.isfinite(w) else None
+    grid: Any = smap.grids.get(strategy)
+    if grid is None:
+        return SuccessGrid(strategy=strategy.name, wind_m_s=wind_m_s,
+                           placeholder=smap.placeholder, y0_m=[], z0_m=[], probability=[])
+    ys, zs = [float(v) for v in grid.y0], [float(v) for v in grid.z0]
+    rows: list[list[float | None]] = []
+    for z in zs:
+        rows.append([None if wind_m_s is None else
+                     smap.estimate(strategy, y, z, wind_m_s).probability for y in ys])
+    return SuccessGrid(strategy=strategy.name, wind_m_s=wind_m_s,
+                       placeholder=smap.placeholder, y0_m=ys, z0_m=zs, probability=rows)

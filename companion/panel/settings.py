@@ -1,0 +1,50 @@
+"""Panel settings, read from ``LINELANDER_PANEL_*`` variables (the companion's Settings has
+no panel section; this model lives in the panel layer)."""
+
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+
+from pydantic import Field, SecretStr, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["DEFAULT_WEB_DIR", "PanelSettings"]
+
+DEFAULT_WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+
+
+class PanelSettings(BaseSettings):
+    """Where the panel listens and how the pilot logs in."""
+
+    model_config = SettingsConfigDict(env_prefix="LINELANDER_PANEL_", extra="forbid",
+                                      frozen=True)
+
+    host: str = "127.0.0.1"
+    """Bind address (``0.0.0.0`` to serve the field Wi-Fi)."""
+    port: int = Field(8080, ge=0, le=65535)
+    token: SecretStr | None = None
+    """Pilot token or PIN; None: a random one is made at start and printed once."""
+    min_token_length: int = Field(4, ge=4, le=128)
+    session_ttl_s: float = Field(12 * 3600.0, gt=0.0)
+    cookie_secure: bool = False
+    """Set the cookie's Secure flag (when served behind TLS)."""
+    allowed_origins: tuple[str, ...] = ()
+    """Origins accepted on the WebSocket and POSTs besides the page's own (same host)."""
+    login_max_failures: int = Field(5, ge=1, le=100)
+    login_window_s: float = Field(60.0, gt=0.0)
+    """At most ``login_max_failures`` wrong tokens per client in this window, then 429."""
+    ws_rate_hz: float = Field(15.0, ge=10.0, le=20.0)
+    web_dir: Path = DEFAULT_WEB_DIR
+
+    @model_validator(mode="after")
+    def _token(self) -> PanelSettings:
+        if self.token is not None and len(self.token.get_secret_value()) < self.min_token_length:
+            raise ValueError(f"panel token must have at least {self.min_token_length} characters")
+        return self
+
+    def with_token(self) -> PanelSettings:
+        """These settings with a token (a fresh random one if none is configured)."""
+        if self.token is not None:
+            return self
+        return self.model_copy(update={"token": SecretStr(secrets.token_urlsafe(12))})

@@ -1,0 +1,171 @@
+"""The merged 100 % zone of a result → the gating-table file the control core loads.
+
+The merged zone is the set of grid states that reach 100 % at every wind of the result
+(``merged_zone``). The exported target zone is the largest axis-aligned rectangle of
+sampled states inside it (its bounds are sampled states: nothing outside what was tested
+is claimed; an axis with a single sampled value is widened by a tenth of the grid step
+each side, because a zone needs min < max); the intermediate target is the sampled state
+nearest the rectangle's centre; the gate limits are the ones the study ran with.
+
+The file is the control core's gating table (:mod:`companion.control.gating`:
+``schema_version: 1``, ``zone``, ``limits``, ``source``; YAML or JSON by suffix), which the
+companion service loads as ``gating.table_path``. :func:`export_success_map` writes the
+companion's success-map JSON (``linelander-success-map``) from the same result.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from envelope.errors import ResultError
+from envelope.results import cell_areas_m2, load_result, study_of
+from envelope.study import KMH
+
+__all__ = ["Zone", "export_gate", "export_success_map", "largest_rectangle", "merged_zone"]
+
+
+class Zone(NamedTuple):
+    """A target zone in the cable frame, m."""
+
+    y_min_m: float
+    y_max_m: float
+    h_min_m: float
+    h_max_m: float
+    target_y_m: float
+    target_h_m: float
+
+
+def largest_rectangle(mask: np.ndarray, area: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(i0, i1, j0, j1) inclusive row/column bounds of the all-true rectangle of ``mask``
+    (Nz, Ny) with the largest summed ``area``; None if ``mask`` has no true cell."""
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return None
+    nz, ny = m.shape
+    bad = np.zeros((nz + 1, ny + 1))
+    bad[1:, 1:] = np.cumsum(np.cumsum(~m, 0), 1)
+    acc = np.zeros((nz + 1, ny + 1))
+    acc[1:, 1:] = np.cumsum(np.cumsum(area, 0), 1)
+    best, best_area = None, -1.0
+    for i0 in range(nz):
+        for i1 in range(i0, nz):
+            for j0 in range(ny):
+                for j1 in range(j0, ny):
+                    n_bad = bad[i1 + 1, j1 + 1] - bad[i0, j1 + 1] - bad[i1 + 1, j0] + bad[i0, j0]
+                    if n_bad:
+                        break            # wider rectangles from j0 contain this bad cell
+                    a = acc[i1 + 1, j1 + 1] - acc[i0, j1 + 1] - acc[i1 + 1, j0] + acc[i0, j0]
+                    if a > best_area + 1e-12:
+                        best, best_area = (i0, i1, j0, j1), a
+    return best
+
+
+def merged_zone(ds: Any, strategy: str | None = None, max_wind_kmh: float | None = None
+                ) -> tuple[str, Zone, dict[str, Any]]:
+    """The exported zone of a result: (strategy, zone, provenance). ``max_wind_kmh``
+    merges only the winds up to it (default: every wind of the result)."""
+    strategies = [str(s) for s in ds["strategy"].values]
+    strat = strategy.upper() if strategy else ("TSLS" if "TSLS" in strategies
+                                               else strategies[0])
+    if strat not in strategies:
+        raise ResultError(f"strategy {strat!r} not in the result ({', '.join(strategies)})")
+    sub = ds.sel(strategy=strat)
+    winds = sub["wind"].values
+    keep = winds <= (np.inf if max_wind_kmh is None else max_wind_kmh + 1e-9)
+    if not keep.any():
+        raise ResultError(f"no wind of the result is at most {max_wind_kmh} km/h")
+    sub = sub.isel(wind=np.flatnonzero(keep))
+    full = (sub["trials"] > 0) & (sub["successes"] == sub["trials"])
+    merged = full.all("wind")
+    prov: dict[str, Any] = {"winds_km_h": ",".join(f"{w:g}" for w in sub["wind"].values)}
+    y0, z0 = ds["y0"].values, ds["z0"].values
+    if "kp" in merged.dims:
+        area = (merged * cell_areas_m2(y0, z0)).sum(("z0", "y0"))
+        ikp, ikd = np.unravel_index(int(np.argmax(area.values)), area.shape)
+        merged = merged.isel(kp=int(ikp), kd=int(ikd))
+        prov.update(kp=float(ds["kp"].values[ikp]), kd=float(ds["kd"].values[ikd]))
+    rect = largest_rectangle(merged.values.astype(bool), cell_areas_m2(y0, z0))
+    if rect is None:
+        raise ResultError(f"no state reaches 100 % at every wind ({prov['winds_km_h']} km/h) "
+                          f"for {strat}: nothing to export (try --max-wind-kmh)")
+    i0, i1, j0, j1 = rect
+
+    def bounds(axis: np.ndarray, a: int, b: int) -> tuple[float, float]:
+        lo, hi = float(axis[a]), float(axis[b])
+        if a == b:
+            step = float(np.min(np.diff(axis))) if axis.size > 1 else 0.1
+            lo, hi = lo - 0.1 * step, hi + 0.1 * step
+        return lo, hi
+
+    y_lo, y_hi = bounds(y0, j0, j1)
+    h_lo, h_hi = bounds(z0, i0, i1)
+    ty = float(y0[j0 + int(np.argmin(np.abs(y0[j0:j1 + 1] - 0.5 * (y_lo + y_hi))))])
+    th = float(z0[i0 + int(np.argmin(np.abs(z0[i0:i1 + 1] - 0.5 * (h_lo + h_hi))))])
+    return strat, Zone(y_lo, y_hi, h_lo, h_hi, ty, th), prov
+
+
+def export_gate(result: str | Path | Any, out: str | Path, *, strategy: str | None = None,
+                max_wind_kmh: float | None = None) -> tuple[Path, Zone]:
+    """Write the gating table of ``result`` (a path or a loaded Dataset) to ``out``."""
+    from companion.control.gating import GatingTable, dump_gating_table
+    from companion.control.params import GateParams
+
+    ds = load_result(result) if isinstance(result, str | Path) else result
+    study = study_of(ds)
+    strat, zone, prov = merged_zone(ds, strategy, max_wind_kmh)
+    limits = study.landing_params().gate
+    gate = GateParams(
+        target_y_m=zone.target_y_m, target_h_m=zone.target_h_m, zone_y_min_m=zone.y_min_m,
+        zone_y_max_m=zone.y_max_m, zone_h_min_m=zone.h_min_m, zone_h_max_m=zone.h_max_m,
+        max_y_rate_m_s=limits.max_y_rate_m_s, max_h_rate_m_s=limits.max_h_rate_m_s,
+        max_along_rate_m_s=limits.max_along_rate_m_s, max_roll_rad=limits.max_roll_rad,
+        max_roll_rate_rad_s=limits.max_roll_rate_rad_s,
+        max_yaw_err_rad=limits.max_yaw_err_rad, max_yaw_rate_rad_s=limits.max_yaw_rate_rad_s,
+        hold_s=limits.hold_s)
+    source = {"placeholder": False, "study": str(ds.attrs.get("study_name", "")),
+              "strategy": strat, "entry": str(ds.attrs.get("entry", "")),
+              "seed": int(ds.attrs.get("seed", 0)),
+              "trials": int(study.trials),
+              "config_sha256": str(ds.attrs.get("config_sha256", "")),
+              "git_commit": str(ds.attrs.get("git_commit", "")), **prov}
+    p = Path(out)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    dump_gating_table(GatingTable.from_gate_params(gate, **source), p)
+    return p, zone
+
+
+def export_success_map(result: str | Path | Any, out: str | Path) -> Path:
+    """Write the companion's success-map JSON (``companion.gating``) from a result: per
+    strategy, success rate, trials and Wilson bounds over (wind m/s, z0, y0); a gains
+    sweep contributes its best gain pair."""
+    ds = load_result(result) if isinstance(result, str | Path) else result
+    if "kp" in ds.dims:
+        from envelope.results import best_gains
+
+        ikp, ikd = best_gains(ds)[0]
+        ds = ds.isel(kp=ikp, kd=ikd)
+    maps = {}
+    for s in ds["strategy"].values:
+        sub = ds.sel(strategy=s)
+        rate = np.nan_to_num(sub["success_rate"].values, nan=0.0)
+        maps[str(s)] = {
+            "y0_m": [float(v) for v in ds["y0"].values],
+            "z0_m": [float(v) for v in ds["z0"].values],
+            "wind_m_s": [round(float(v) * KMH, 6) for v in ds["wind"].values],
+            "success_rate": rate.tolist(), "trials": sub["trials"].values.tolist(),
+            "wilson_low": sub["wilson_low"].values.tolist(),
+            "wilson_high": sub["wilson_high"].values.tolist(),
+        }
+    doc = {"format": "linelander-success-map", "version": 1, "placeholder": False,
+           "provenance": (f"envelope study {ds.attrs.get('study_name', '')!r}, seed "
+                          f"{ds.attrs.get('seed')}, config {ds.attrs.get('config_sha256', '')}"
+                          f", git {ds.attrs.get('git_commit', '')}"),
+           "confidence": 0.95, "maps": maps}
+    p = Path(out)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(doc) + "\n", encoding="utf-8")
+    return p

@@ -1,0 +1,172 @@
+"""Reproducibility: same seed → same file, whatever the chunks, the workers or the cluster."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from envelope.engine import Outcome
+from envelope.results import load_result, write_result
+from envelope.runner import RunOptions, plan_chunks, run_study
+from tests.envelope.conftest import tiny_study
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(tmp_path: Path, name: str, study=None, **opts) -> Path:
+    ds, _ = run_study(study or tiny_study(), RunOptions(progress=False, **opts))
+    return write_result(ds, tmp_path / name)
+
+
+def test_plan_covers_every_item_once_with_one_gain_pair_per_chunk():
+    """Chunks respect the size, hold one gain pair, and cover each (cell, trial) once."""
+    st = tiny_study(gains={"kp_y": [0.5, 1.0], "kd_y": [0.1, 0.3, 0.5]})
+    cells = np.repeat(np.arange(st.n_cells), 2)
+    trials = np.tile([0, 1], st.n_cells)
+    tasks = plan_chunks(st, cells, trials, chunk_size=5)
+    assert all(t.size <= 5 for t in tasks)
+    seen = np.concatenate([t.cells * 10 + t.trials for t in tasks])
+    assert np.array_equal(np.sort(seen), np.sort(cells * 10 + trials))
+    for t in tasks:
+        idx = np.unravel_index(t.cells, st.shape)
+        assert np.unique(idx[2]).size == 1
+        assert np.unique(idx[3]).size == 1
+    # one traced reference trajectory per map (strategy x wind x gain pair)
+    assert sum(t.trace_rows.size for t in tasks) == 2 * 6
+
+
+def test_same_seed_same_file_at_any_chunk_size(tmp_path, tiny_result):
+    """Chunks of 1, 5 or everything give byte-identical files."""
+    ref = tiny_result.read_bytes()
+    for size in (1, 5):
+        assert _run(tmp_path, f"c{size}.nc", chunk_size=size).read_bytes() == ref
+
+
+def test_another_seed_gives_other_numbers(tmp_path, tiny_result):
+    """A different seed changes the trials (so the seed really drives the dice)."""
+    a = load_result(tiny_result)
+    b = load_result(_run(tmp_path, "s8.nc", study=tiny_study(seed=8)))
+    assert a.attrs["seed"] == 7
+    assert b.attrs["seed"] == 8
+    ta, tb = a["trial_contact_time_s"].values, b["trial_contact_time_s"].values
+    assert not np.array_equal(np.nan_to_num(ta), np.nan_to_num(tb))
+
+
+def test_adaptive_trials_are_reproducible_and_save_trajectories(tmp_path):
+    """Adaptive rounds stop cells decided early, say how many trajectories that saved, and
+    give the same file twice."""
+    st = tiny_study(strategies=["DLS"], trials=4, grid={"y0_m": [-1.2, 0.0, 1.2],
+                                                       "z0_m": [1.5]},
+                    adaptive={"enabled": True, "initial_trials": 2, "batch_trials": 1,
+                              "threshold": 0.9})
+    ds, stats = run_study(st, RunOptions(progress=False, chunk_size=3))
+    trials = ds["trials"].values.ravel()
+    assert stats.trajectories == trials.sum() < st.n_trajectories
+    assert stats.saved == st.n_trajectories - trials.sum() > 0
+    assert ds.attrs["adaptive_trajectories_saved"] == stats.saved
+    assert set(trials) <= {2, 3, 4}
+    # a cell stopped at 2 trials was decided: no success at all (interval below 0.9)
+    early = ds["successes"].values.ravel()[trials == 2]
+    assert (early == 0).all()
+    p1 = write_result(ds, tmp_path / "a1.nc")
+    p2 = _run(tmp_path, "a2.nc", study=st, chunk_size=100)
+    assert p1.read_bytes() == p2.read_bytes()
+    outcome = ds["trial_outcome"].values
+    assert ((outcome == int(Outcome.NOT_RUN)).sum(-1).ravel() == 4 - trials).all()
+
+
+def test_zone_rule_keeps_the_zones_of_the_full_run():
+    """adaptive rule 'zone' stops a cell at its first failure: fewer trajectories, the same
+    100 % zones, merged zone and per-trial numbers where trials ran."""
+    base = {"strategies": ["DLS"], "trials": 4, "wind": {"mean_km_h": [10.0]},
+                "grid": {"y0_m": [-1.0, -0.2, 0.0, 0.3, 1.0], "z0_m": [1.5]}}
+    full, _ = run_study(tiny_study(**base), RunOptions(progress=False))
+    st = tiny_study(**base, adaptive={"enabled": True, "rule": "zone", "initial_trials": 1,
+                                      "batch_trials": 1})
+    part, stats = run_study(st, RunOptions(progress=False))
+    assert stats.trajectories < full["trials"].sum()
+    np.testing.assert_array_equal(part["zone_area_m2"], full["zone_area_m2"])
+    np.testing.assert_array_equal(part["merged_zone"], full["merged_zone"])
+    ran = part["trial_outcome"].values != int(Outcome.NOT_RUN)
+    np.testing.assert_array_equal(part["trial_outcome"].values[ran],
+                                  full["trial_outcome"].values[ran])
+
+
+@pytest.mark.slow
+def test_local_cluster_gives_the_same_file(tmp_path, tiny_result):
+    """--workers 2 (Dask LocalCluster, single-threaded processes) = in-process, to the byte."""
+    pytest.importorskip("distributed")
+    out = _run(tmp_path, "lc.nc", workers=2, chunk_size=4)
+    assert out.read_bytes() == tiny_result.read_bytes()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_external_scheduler_gives_the_same_file(tmp_path, tiny_result):
+    """A `dask scheduler` + `dask worker` subprocess pair on 127.0.0.1 (--scheduler
+    tcp://...) gives the in-process file, to the byte."""
+    pytest.importorskip("distributed")
+    dask_cli = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.which(
+        "dask")
+    if dask_cli is None:
+        pytest.skip("no dask command line")
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
+    log = (tmp_path / "dask.log").open("w")
+    procs = [subprocess.Popen([dask_cli, "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard"], stdout=log, stderr=log, env=env,
+                              cwd=ROOT)]
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=1):
+                    break
+            except OSError:
+                if time.monotonic() > deadline or procs[0].poll() is not None:
+                    pytest.fail("dask scheduler did not come up: "
+                                + (tmp_path / "dask.log").read_text())
+                time.sleep(0.2)
+        procs.append(subprocess.Popen([dask_cli, "worker", addr, "--nworkers", "1",
+                                       "--nthreads", "1", "--no-dashboard"], stdout=log,
+                                      stderr=log, env=env, cwd=ROOT))
+        out = _run(tmp_path, "ext.nc", scheduler=addr, chunk_size=5, connect_timeout_s=60)
+        assert out.read_bytes() == tiny_result.read_bytes()
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+        log.close()
+
+
+@pytest.mark.network
+def test_unreachable_scheduler_is_an_execution_error():
+    """--scheduler to a closed port fails with ExecutionError within the timeout."""
+    pytest.importorskip("distributed")
+    from envelope.errors import ExecutionError
+
+    t0 = time.monotonic()
+    with pytest.raises(ExecutionError, match="cannot reach"):
+        run_study(tiny_study(), RunOptions(progress=False, connect_timeout_s=2,
+                                           scheduler=f"tcp://127.0.0.1:{_free_port()}"))
+    assert time.monotonic() - t0 < 30

@@ -1,0 +1,62 @@
+"""Sessions and the login limiter (pure, with a fake clock)."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import SecretStr, ValidationError
+
+from companion.panel import PanelSettings
+from companion.panel.auth import LoginLimiter, Sessions, token_matches
+
+
+def test_sessions_expire() -> None:
+    """A session is valid until its TTL, then gone; closing ends it at once."""
+    now = [0.0]
+    s = Sessions(10.0, lambda: now[0])
+    a, b = s.open(), s.open()
+    assert a != b
+    assert s.valid(a)
+    s.close(b)
+    assert not s.valid(b)
+    now[0] = 10.5
+    assert not s.valid(a)
+    assert not s.valid(None)
+
+
+def test_limiter_counts_per_client() -> None:
+    """Failures of one address do not block another; success clears the count."""
+    now = [0.0]
+    lim = LoginLimiter(3, 60.0, lambda: now[0])
+    for _ in range(3):
+        lim.failed("10.0.0.1")
+    assert lim.blocked_for_s("10.0.0.1") == pytest.approx(60.0)
+    assert lim.blocked_for_s("10.0.0.2") == 0.0
+    now[0] = 30.0
+    assert lim.blocked_for_s("10.0.0.1") == pytest.approx(30.0)
+    lim.succeeded("10.0.0.1")
+    assert lim.blocked_for_s("10.0.0.1") == 0.0
+
+
+def test_token_compare() -> None:
+    assert token_matches("abcd", "abcd")
+    assert not token_matches("abce", "abcd")
+
+
+def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    """LINELANDER_PANEL_* configure the bind address, port and token; short tokens and
+    WebSocket rates outside 10–20 Hz are refused."""
+    monkeypatch.setenv("LINELANDER_PANEL_HOST", "0.0.0.0")
+    monkeypatch.setenv("LINELANDER_PANEL_PORT", "9000")
+    monkeypatch.setenv("LINELANDER_PANEL_TOKEN", "field-pin-77")
+    s = PanelSettings()
+    assert (s.host, s.port) == ("0.0.0.0", 9000)
+    assert s.with_token().token == SecretStr("field-pin-77")
+    monkeypatch.setenv("LINELANDER_PANEL_TOKEN", "123")
+    with pytest.raises(ValidationError):
+        PanelSettings()
+    monkeypatch.delenv("LINELANDER_PANEL_TOKEN")
+    with pytest.raises(ValidationError):
+        PanelSettings(ws_rate_hz=50.0)
+    generated = PanelSettings().with_token().token
+    assert generated is not None
+    assert len(generated.get_secret_value()) >= 12

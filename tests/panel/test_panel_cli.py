@@ -1,0 +1,64 @@
+"""`linelander panel`: the service with its panel on the configured address."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.network]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _get(url: str) -> tuple[int, bytes]:
+    try:
+        with urllib.request.urlopen(url, timeout=2.0) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read()
+
+
+def test_panel_serves_and_stops(tmp_path: Path) -> None:
+    """It binds LINELANDER_PANEL_HOST:PORT, serves the page, reports not-live health with
+    no autopilot (503), refuses the API without a session, and exits 0 on SIGINT."""
+    port = _free_port()
+    env = {**os.environ, "LINELANDER_PANEL_PORT": str(port),
+           "LINELANDER_PANEL_TOKEN": "cli-test-pin", "LINELANDER_MAVLINK__URL":
+           f"tcp:127.0.0.1:{_free_port()}", "LINELANDER_RECORDS__DIRECTORY": str(tmp_path),
+           "LINELANDER_MQTT__PORT": str(_free_port())}
+    proc = subprocess.Popen([sys.executable, "-m", "linelander_cli", "panel"], cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 30.0
+        while True:
+            try:
+                status, body = _get(base + "/healthz")
+                break
+            except OSError:
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise
+                time.sleep(0.2)
+        assert status == 503
+        assert json.loads(body)["ok"] is False
+        assert _get(base + "/")[0] == 200
+        assert _get(base + "/api/state")[0] == 401
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out.decode(errors="replace")[-2000:]
