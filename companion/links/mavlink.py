@@ -30,6 +30,10 @@ Opener = Callable[[MavlinkUrl], Awaitable[Transport]]
 FrameSink = Callable[[list[bytes], str], None]
 
 
+STABLE_CONNECTION_S = 5.0
+"""A connection that stayed up this long resets the reconnect backoff, s."""
+
+
 def backoff_delay_s(attempt: int, min_s: float, max_s: float, rng: random.Random) -> float:
     """Jittered exponential backoff: uniform in [½, 1] × min(max_s, min_s · 2^attempt)."""
     return rng.uniform(0.5, 1.0) * min(max_s, min_s * 2.0 ** min(attempt, 30))
@@ -104,10 +108,10 @@ class MavlinkLink:
                                   attempt=attempt)
                 await asyncio.sleep(delay)
                 continue
-            attempt = 0
             self.endpoint.reset()
             self._transport = transport
             self.connected_since_t_s = self._clock()
+            opened_t_s = self.connected_since_t_s
             self.counters["connects"] += 1
             self._log.info("link.connected", transport=transport.description)
             try:
@@ -121,7 +125,11 @@ class MavlinkLink:
                 self.connected_since_t_s = None
                 await transport.close()
             self.counters["disconnects"] += 1
-            await asyncio.sleep(backoff_delay_s(0, self._min_s, self._max_s, self._rng))
+            # Back off from a link that keeps dropping right after it opens (a peer that
+            # accepts then closes); only a connection that stayed up resets the backoff.
+            lived_s = self._clock() - opened_t_s
+            attempt = 0 if lived_s >= STABLE_CONNECTION_S else attempt + 1
+            await asyncio.sleep(backoff_delay_s(attempt, self._min_s, self._max_s, self._rng))
 
     async def _pump(self, transport: Transport) -> None:
         reopen_on_silence = self.url.kind in (LinkKind.TCP, LinkKind.SERIAL)

@@ -107,7 +107,10 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
         response.headers["Cache-Control"] = "no-store"
         return response
 
-    def session(request: Request) -> str:
+    # Every handler and dependency is ``async def``: FastAPI runs plain ``def`` ones on a
+    # thread pool, and the CompanionService (and the session store) belong to the event
+    # loop's thread — calling them from worker threads would race the control loop.
+    async def session(request: Request) -> str:
         sid = request.cookies.get(COOKIE)
         if not sessions.valid(sid):
             raise HTTPException(401, "log in first")
@@ -119,7 +122,7 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
     # ---- session -------------------------------------------------------------------------
 
     @app.post("/api/login", tags=["session"], responses={401: {}, 429: {}})
-    def login(body: LoginRequest, request: Request, response: Response) -> SessionView:
+    async def login(body: LoginRequest, request: Request, response: Response) -> SessionView:
         """Exchange the pilot token for a session cookie (rate-limited on failures)."""
         client = request.client.host if request.client else "?"
         wait_s = limiter.blocked_for_s(client)
@@ -136,45 +139,45 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
         return SessionView(authenticated=True)
 
     @app.post("/api/logout", tags=["session"], dependencies=authed, responses={401: {}})
-    def logout(request: Request, response: Response) -> SessionView:
+    async def logout(request: Request, response: Response) -> SessionView:
         """End this session."""
         sessions.close(request.cookies.get(COOKIE))
         response.delete_cookie(COOKIE, path="/")
         return SessionView(authenticated=False)
 
     @app.get("/api/session", tags=["session"], dependencies=authed, responses={401: {}})
-    def whoami() -> SessionView:
+    async def whoami() -> SessionView:
         """200 while the session is valid."""
         return SessionView(authenticated=True)
 
     # ---- state and commands --------------------------------------------------------------
 
     @app.get("/api/state", tags=["state"], dependencies=authed, responses={401: {}})
-    def state() -> Snapshot:
+    async def state() -> Snapshot:
         """Everything the panel shows, now (the WebSocket pushes the same)."""
         return service.snapshot()
 
     @app.post("/api/landing/start", tags=["commands"], dependencies=authed,
               responses={401: {}})
-    def start(body: StartRequest) -> StartResponse:
+    async def start(body: StartRequest) -> StartResponse:
         """Start a landing (refused with reasons unless every checklist item passes)."""
         return service.request_start(body.strategy)
 
     @app.post("/api/landing/abort", tags=["commands"], dependencies=authed,
               responses={401: {}})
-    def abort() -> AbortResponse:
+    async def abort() -> AbortResponse:
         """Abort whatever is under way, at any moment."""
         return service.request_abort()
 
     @app.post("/api/conductor", tags=["commands"], dependencies=authed, responses={401: {}})
-    def conductor(body: SelectRequest) -> SelectResponse:
+    async def conductor(body: SelectRequest) -> SelectResponse:
         """Choose the conductor to land on (null: the nearest)."""
         return service.select_conductor(body.conductor_id)
 
     # ---- read-only data ------------------------------------------------------------------
 
     @app.get("/api/config", tags=["data"], dependencies=authed, responses={401: {}})
-    def config() -> ConfigView:
+    async def config() -> ConfigView:
         """The effective settings (read-only, secrets masked)."""
         return ConfigView(
             settings=service.settings.model_dump(mode="json"),
@@ -185,7 +188,7 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
             panel=cfg.model_dump(mode="json", exclude={"token", "web_dir"}))
 
     @app.get("/api/geometry", tags=["data"], dependencies=authed, responses={401: {}})
-    def geometry() -> Geometry:
+    async def geometry() -> Geometry:
         """Legs zone, intermediate-target zone and ready zone for the y–z view."""
         g, gate = service.settings.geometry, service.table.gate
         rz = service.settings.gating.ready_zone
@@ -199,20 +202,20 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
             ready_h_max_m=rz.h_max_m)
 
     @app.get("/api/success-map", tags=["data"], dependencies=authed, responses={401: {}})
-    def success_map(strategy: Literal["TSLS", "DLS"] = "TSLS",
+    async def success_map(strategy: Literal["TSLS", "DLS"] = "TSLS",
                     wind_m_s: Annotated[float | None, Query(ge=0.0, le=50.0)] = None
                     ) -> SuccessGrid:
         """The success map of a strategy at a wind (default: the current wind estimate)."""
         return _success_grid(service, Strategy[strategy], wind_m_s)
 
     @app.get("/api/records", tags=["data"], dependencies=authed, responses={401: {}})
-    def records() -> list[RecordView]:
+    async def records() -> list[RecordView]:
         """The flight records, newest first."""
         return service.records()
 
     @app.get("/api/records/{record_id}", tags=["data"], dependencies=authed,
              responses={401: {}, 404: {}})
-    def record(record_id: str,
+    async def record(record_id: str,
                limit: Annotated[int, Query(ge=0, le=100_000)] = 2000) -> RecordDetail:
         """One flight record (its ticks capped at ``limit``)."""
         found = next((r for r in service.records() if r.record_id == record_id), None)
@@ -226,12 +229,12 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
                             ticks=ticks[:limit], ticks_total=len(ticks))
 
     @app.get("/healthz", tags=["health"], responses={401: {}, 503: {"model": Health}})
-    def healthz(request: Request, response: Response) -> Health:
+    async def healthz(request: Request, response: Response) -> Health:
         """True liveness (heartbeat age, MQTT, control tick age): 200 ok, 503 not.
         Loopback clients need no session (the container HEALTHCHECK)."""
         host = request.client.host if request.client else None
         if host not in _LOOPBACK:
-            session(request)
+            await session(request)
         h = service.health()
         if not h.ok:
             response.status_code = 503
@@ -263,7 +266,7 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
     index = cfg.web_dir / "index.html"
 
     @app.get("/", include_in_schema=False)
-    def page() -> FileResponse:
+    async def page() -> FileResponse:
         """The panel page (public: it holds no data)."""
         if not index.is_file():
             raise HTTPException(404, f"no panel page at {index}")

@@ -116,3 +116,33 @@ async def test_open_failure_is_a_link_error() -> None:
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
+
+
+async def test_a_peer_that_accepts_then_closes_is_retried_with_backoff() -> None:
+    """A TCP peer that accepts and hangs up at once is not hammered: the reconnect delay
+    grows (it resets only after a connection that stayed up), so ~1.5 s sees few tries."""
+    accepted = 0
+
+    async def slam(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        nonlocal accepted
+        accepted += 1
+        writer.close()
+
+    server = await asyncio.start_server(slam, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    link = MavlinkLink(url=parse_mavlink_url(f"tcp:127.0.0.1:{port}"),
+                       endpoint=MavlinkEndpoint(), on_events=lambda _e: None,
+                       reconnect_min_s=0.05, reconnect_max_s=1.0)
+    task = asyncio.create_task(link.run())
+    try:
+        await wait_for(lambda: accepted >= 3, 3.0, "three connections")
+        start = accepted
+        await asyncio.sleep(1.5)  # an observation window for counting retries, not a wait
+        # with a 0.05 s floor and no backoff it would be ~30 more; doubling keeps it few
+        assert accepted - start <= 6
+    finally:
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        server.close()
+        await server.wait_closed()

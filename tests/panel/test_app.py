@@ -234,3 +234,17 @@ def test_abort_from_any_session(service: CompanionService) -> None:
         assert a.cookies.get("linelander_session") != b.cookies.get("linelander_session")
         for c in (b, a):
             assert c.post("/api/landing/abort").status_code == 200
+
+
+def test_handlers_run_on_the_event_loop_not_a_thread_pool(service: CompanionService) -> None:
+    """Every route and its dependencies are coroutines, so FastAPI never calls the
+    (event-loop-owned) CompanionService from a worker thread while the control loop runs."""
+    import inspect
+
+    app = create_app(service, panel_settings())
+    for route in app.routes:
+        if not isinstance(route, APIRoute):
+            continue
+        assert inspect.iscoroutinefunction(route.endpoint), route.path
+        for dep in route.dependant.dependencies:
+            assert dep.call is None or inspect.iscoroutinefunction(dep.call), route.path

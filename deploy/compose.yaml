@@ -1,0 +1,145 @@
+# linelander stacks (Compose Specification).
+#
+#   bench:  docker compose -p linelander -f deploy/compose.yaml --profile bench up -d
+#           Mosquitto + fake FCU (linelander sim) + companion + pilot panel, on a bridge
+#           network; panel on http://localhost:8080, a GCS on UDP 14550 of the host.
+#   field:  docker compose -p linelander -f deploy/compose.yaml --profile field up -d
+#           Mosquitto + mavlink-router + companion on the companion board, host network,
+#           the autopilot's serial device passed through (set FCU_DEVICE in deploy/.env).
+#
+# Secrets: deploy/.env (from deploy/env.example: MQTT passwords, FCU_DEVICE) and the Mosquitto
+# password file deploy/mosquitto/passwd (README "Deploy", step 3). Validated against the
+# Compose Specification schema by tests/deploy/test_compose.py.
+
+
+x-logging: &logging
+  driver: json-file            # the default driver does not rotate: protect the SD card
+  options:
+    max-size: "10m"
+    max-file: "3"
+
+x-companion: &companion
+  image: ${LINELANDER_IMAGE:-linelander:0.1.0}
+  init: true
+  restart: unless-stopped
+  stop_grace_period: 10s       # SIGTERM: zero setpoint + handback mode before exit
+  read_only: true
+  tmpfs: ["/tmp"]
+  cap_drop: [ALL]
+  security_opt: ["no-new-privileges:true"]
+  user: "10001:10001"
+  logging: *logging
+  environment:
+    LINELANDER_MQTT__PASSWORD: ${MQTT_COMPANION_PASSWORD:?set MQTT_COMPANION_PASSWORD in deploy/.env}
+    LINELANDER_PANEL_TOKEN: ${PANEL_TOKEN:?set PANEL_TOKEN (the pilot's PIN) in deploy/.env}
+  healthcheck:
+    test: ["CMD", "python", "/opt/linelander/healthcheck.py"]
+    interval: 10s
+    timeout: 3s
+    retries: 3
+    start_period: 30s
+
+services:
+  # ---- bench ------------------------------------------------------------------------------
+  mosquitto:
+    profiles: [bench]
+    image: eclipse-mosquitto:2
+    restart: unless-stopped
+    logging: *logging
+    ports: ["1883:1883"]
+    volumes:
+      - ./mosquitto/mosquitto.bench.conf:/mosquitto/config/mosquitto.conf:ro
+      - ./mosquitto/acl:/mosquitto/config/acl:ro
+      - ./mosquitto/acl.anonymous:/mosquitto/config/acl.anonymous:ro
+      - ./mosquitto/passwd:/mosquitto/config/passwd:ro
+    healthcheck:
+      test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -p 1883 -u $${MQTT_HEALTH_USER:-health} -P $${MQTT_HEALTH_PASSWORD:-health} -t '$$SYS/broker/uptime' -C 1 -W 3 >/dev/null"]
+      interval: 10s
+      timeout: 5s
+      retries: 5
+      start_period: 5s
+
+  sim:
+    profiles: [bench]
+    image: ${LINELANDER_BENCH_IMAGE:-linelander-bench:0.1.0}
+    init: true
+    restart: unless-stopped
+    logging: *logging
+    user: "10001:10001"
+    command: ["sim", "--tcp", "0.0.0.0:5760", "--tcp", "0.0.0.0:5762",
+              "--udp-out", "host.docker.internal:14550", "--mqtt", "mosquitto:1884",
+              "--vehicle", "sim", "--wind-kmh", "${SIM_WIND_KMH:-10}", "--sigma-kmh", "3.6",
+              "--log-json"]
+    extra_hosts: ["host.docker.internal:host-gateway"]
+    ports: ["5762:5762"]          # a second client (MAVProxy, QGC over TCP) on 5762
+    depends_on:
+      mosquitto: {condition: service_healthy}
+    healthcheck:
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 5762), 2).close()"]
+      interval: 10s
+      timeout: 3s
+      retries: 3
+
+  companion-bench:
+    <<: *companion
+    profiles: [bench]
+    command: ["panel", "--config", "/etc/linelander/companion.yaml"]
+    volumes:
+      - ./config/companion.bench.yaml:/etc/linelander/companion.yaml:ro
+      - records-bench:/var/lib/linelander/records
+    ports: ["8080:8080"]          # pilot panel + /healthz
+    depends_on:
+      mosquitto: {condition: service_healthy}
+      sim: {condition: service_healthy}
+
+  # ---- field ------------------------------------------------------------------------------
+  mosquitto-field:
+    profiles: [field]
+    image: eclipse-mosquitto:2
+    restart: unless-stopped
+    network_mode: host
+    logging: *logging
+    volumes:
+      - ./mosquitto/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+      - ./mosquitto/acl:/mosquitto/config/acl:ro
+      - ./mosquitto/passwd:/mosquitto/config/passwd:ro
+      - mosquitto-data:/mosquitto/data
+    healthcheck:
+      test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -p 1883 -u $${MQTT_HEALTH_USER:-health} -P $${MQTT_HEALTH_PASSWORD:-health} -t '$$SYS/broker/uptime' -C 1 -W 3 >/dev/null"]
+      interval: 10s
+      timeout: 5s
+      retries: 5
+      start_period: 5s
+
+  mavlink-router:
+    profiles: [field]
+    image: ${MAVLINK_ROUTER_IMAGE:-ghcr.io/mavlink-router/mavlink-router:latest}
+    restart: unless-stopped
+    network_mode: host
+    logging: *logging
+    devices:
+      - "${FCU_DEVICE:-/dev/serial/by-id/usb-ArduPilot_fmuv3-if00}:/dev/ttyFCU"
+    group_add: ["${DIALOUT_GID:-20}"]
+    volumes:
+      - ./mavlink-router/main.conf:/etc/mavlink-router/main.conf:ro
+    command: ["mavlink-routerd", "-c", "/etc/mavlink-router/main.conf"]
+
+  companion:
+    <<: *companion
+    profiles: [field]
+    network_mode: host            # MAVLink UDP, 14550 discovery, mDNS for the tablet
+    command: ["panel", "--config", "/etc/linelander/companion.yaml"]
+    volumes:
+      - ./config/companion.field.yaml:/etc/linelander/companion.yaml:ro
+      - /var/lib/linelander/records:/var/lib/linelander/records
+    # Only when the companion owns the serial port itself (no mavlink-router): set
+    # LINELANDER_MAVLINK__URL=serial:/dev/ttyFCU:921600 and uncomment:
+    # devices: ["${FCU_DEVICE}:/dev/ttyFCU"]
+    group_add: ["${DIALOUT_GID:-20}"]
+    depends_on:
+      mosquitto-field: {condition: service_healthy}
+      mavlink-router: {condition: service_started}
+
+volumes:
+  mosquitto-data: {}
+  records-bench: {}
