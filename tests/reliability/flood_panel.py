@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 
-import httpx
+import httpx2 as httpx
 
 
 def main(base: str, cookie: str, seconds: float, threads: int) -> None:

@@ -12,7 +12,7 @@ import statistics
 import sys
 from pathlib import Path
 
-import httpx
+import httpx2 as httpx
 import pytest
 
 from tests.companion.conftest import PrivateBroker, free_port, vehicle_name
