@@ -45,8 +45,11 @@ def test_tlog_is_pymavlink_readable_with_preroll(tmp_path: Path) -> None:
     folder = tmp_path / rid
     log = mavutil.mavlink_connection(str(folder / "mavlink.tlog"), dialect="ardupilotmega")
     got = []
-    while (m := log.recv_match()) is not None:
-        got.append((m.get_type(), m._timestamp))
+    try:
+        while (m := log.recv_match()) is not None:
+            got.append((m.get_type(), m._timestamp))
+    finally:
+        log.close()
     assert [g[0] for g in got] == ["HEARTBEAT"] * 6
     assert abs(got[0][1] - 1_700_000_005.0) < 1e-3
     assert abs(got[-1][1] - 1_700_000_006.0) < 1e-3
