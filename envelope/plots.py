@@ -242,7 +242,7 @@ def _gains(ds: Any, folder: Path) -> list[Path]:
     out.append(_save(fig, folder / "gains_score.png"))
 
     picks = [*best[:3], ranked[-1]]
-    fig = _figure(3.6 * len(picks) + 1.2, 3.4)
+    fig = _figure(3.6 * len(picks) + 1.2, 4.4)
     axes = fig.subplots(1, len(picks), squeeze=False)[0]
     mesh = None
     for ax, (i, j) in zip(axes, picks, strict=True):

@@ -223,8 +223,9 @@ class _Executor(AbstractContextManager["_Executor"]):
                         Client(opt.scheduler, timeout=f"{opt.connect_timeout_s}s"))
                 else:
                     cluster = self._stack.enter_context(LocalCluster(
+                        # ":0": any free port for its HTTP endpoint (no clash with 8787)
                         n_workers=opt.workers, threads_per_worker=1, processes=True,
-                        dashboard_address=None, silence_logs=logging.ERROR))
+                        dashboard_address=":0", silence_logs=logging.ERROR))
                     self._client = self._stack.enter_context(
                         Client(cluster, timeout=f"{opt.connect_timeout_s}s"))
             except (OSError, TimeoutError) as exc:
