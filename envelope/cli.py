@@ -73,6 +73,9 @@ def add_arguments(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     run.add_argument("--threads", type=_positive_int, metavar="N",
                      help="physics threads in-process (default: every core)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--resume", action="store_true",
+                     help="continue an interrupted run from its checkpoint (OUT.partial.npz, "
+                          "written every 30 s and on Ctrl-C); same file as one run")
     run.add_argument("--dry-run", action="store_true",
                      help="validate and print the study and its size, run nothing")
 
@@ -163,19 +166,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from envelope.results import write_result
     from envelope.runner import RunOptions, run_study
 
-    opts = RunOptions(chunk_size=args.chunk_size, workers=args.workers,
-                      scheduler=args.scheduler, threads=args.threads,
-                      progress=not args.no_progress)
     total_wall = 0.0
     for st in studies:
         path = out / f"{st.name}.nc" if multi else out
+        ckpt = path.with_name(path.name + ".partial.npz")
+        opts = RunOptions(chunk_size=args.chunk_size, workers=args.workers,
+                          scheduler=args.scheduler, threads=args.threads,
+                          progress=not args.no_progress, checkpoint=ckpt, resume=args.resume)
         try:
             ds, stats = run_study(st, opts, log=print)
         except ExecutionError as exc:
-            _err(str(exc))
+            _err(f"{exc}; finished trajectories kept in {ckpt} (rerun with --resume)")
             return 3
         except KeyboardInterrupt:
-            _err("interrupted; nothing written for this study")
+            _err(f"interrupted; finished trajectories kept in {ckpt} (rerun with --resume)")
             return 130
         write_result(ds, path)
         total_wall += stats.wall_s
@@ -183,8 +187,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 f"steps in {stats.wall_s:.1f} s ({stats.trajectories_per_s:,.0f} traj/s, "
                 f"{stats.steps_per_s:,.0f} steps/s) on {stats.executor} -> {path}")
         print(line)
+        if "resumed" in stats.extra:
+            print(f"resumed {stats.extra['resumed']} trajectories from the checkpoint")
         if st.adaptive.enabled:
-            print(f"adaptive: {stats.trajectories} of {stats.fixed_trajectories} "
+            print(f"adaptive: {stats.extra['total_run']} of {stats.fixed_trajectories} "
                   f"trajectories run, {stats.saved} saved "
                   f"({stats.saved / max(stats.fixed_trajectories, 1):.0%}) in "
                   f"{stats.rounds} rounds")

@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -49,6 +50,11 @@ class RunOptions:
         threads: physics threads in-process (None: the physics default, every core).
         progress: show a rich progress bar (trajectories/s, ETA).
         connect_timeout_s: how long to wait for a scheduler or cluster to come up.
+        checkpoint: file (.npz) where finished trajectories are saved every
+            ``checkpoint_every_s`` and when the run is interrupted; removed on success.
+        resume: continue from ``checkpoint`` if it exists (same study), running only the
+            trajectories it lacks; the result is the same file as an uninterrupted run.
+        checkpoint_every_s: seconds between checkpoint saves.
     """
 
     chunk_size: int = 4096
@@ -57,6 +63,9 @@ class RunOptions:
     threads: int | None = None
     progress: bool = True
     connect_timeout_s: float = 60.0
+    checkpoint: Path | None = None
+    resume: bool = False
+    checkpoint_every_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.chunk_size < 1:
@@ -100,8 +109,8 @@ class RunStats:
 
     @property
     def saved(self) -> int:
-        """Trajectories the adaptive rounds did not need."""
-        return self.fixed_trajectories - self.trajectories
+        """Trajectories the adaptive rounds did not need (resumed ones count as run)."""
+        return self.fixed_trajectories - int(self.extra.get("total_run", self.trajectories))
 
 
 def _group_of(study: Study, cells: np.ndarray) -> np.ndarray:
@@ -284,9 +293,61 @@ def _undecided(study: Study, succ: np.ndarray, ran: np.ndarray) -> np.ndarray:
     return (ran < study.trials) & (low <= a.threshold) & (high >= a.threshold)
 
 
+class _Checkpoint:
+    """Finished trajectories of an interrupted run (npz, written atomically)."""
+
+    def __init__(self, path: Path | None, study: Study, every_s: float) -> None:
+        self.path, self.study, self.every_s = path, study, every_s
+        self._last = time.monotonic()
+
+    def load(self, per_trial: dict[str, np.ndarray], done: np.ndarray, steps: np.ndarray,
+             traces: dict[int, np.ndarray]) -> np.ndarray | None:
+        """Fill the arrays from the file; returns the trace times (None without a file)."""
+        if self.path is None or not self.path.is_file():
+            return None
+        try:
+            with np.load(self.path, allow_pickle=False) as z:
+                if str(z["config_sha256"]) != self.study.config_hash():
+                    raise ExecutionError(f"{self.path}: checkpoint of another study")
+                for name, arr in per_trial.items():
+                    arr[...] = z[f"trial_{name}"]
+                done[...] = z["done"]
+                steps[...] = z["steps"]
+                for c, y in zip(z["trace_cells"], z["trace_y_m"], strict=True):
+                    traces[int(c)] = y
+                return np.asarray(z["trace_t_s"])
+        except (OSError, KeyError, ValueError) as exc:
+            raise ExecutionError(f"{self.path}: unreadable checkpoint: {exc}") from exc
+
+    def save(self, per_trial: dict[str, np.ndarray], done: np.ndarray, steps: np.ndarray,
+             traces: dict[int, np.ndarray], trace_t: np.ndarray, *, force: bool = False
+             ) -> None:
+        if self.path is None or not (force or time.monotonic() - self._last
+                                     >= self.every_s):
+            return
+        cells = np.array(sorted(traces), dtype=np.int64)
+        ys = (np.stack([traces[int(c)] for c in cells]) if cells.size
+              else np.zeros((0, trace_t.size), np.float32))
+        tmp = self.path.with_name(self.path.name + ".tmp.npz")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(tmp, config_sha256=self.study.config_hash(), done=done, steps=steps,
+                 trace_cells=cells, trace_y_m=ys, trace_t_s=trace_t,
+                 **{f"trial_{k}": v for k, v in per_trial.items()})
+        tmp.replace(self.path)
+        self._last = time.monotonic()
+
+    def remove(self) -> None:
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
+
+
 def run_study(study: Study, options: RunOptions | None = None,
               log: Callable[[str], None] | None = None) -> tuple[Any, RunStats]:
-    """Run ``study``; returns (result Dataset, stats)."""
+    """Run ``study``; returns (result Dataset, stats).
+
+    With ``options.checkpoint`` an interruption (Ctrl-C, a failed cluster) leaves the
+    finished trajectories on disk, and ``options.resume`` continues from them.
+    """
     opt = options or RunOptions()
     stats = RunStats(opt.executor, fixed_trajectories=study.n_trajectories)
     n_cells = study.n_cells
@@ -297,9 +358,19 @@ def run_study(study: Study, options: RunOptions | None = None,
                  for name, dt in TRIAL_FIELDS.items()}
     for name, width in TRIAL_VECTORS.items():
         per_trial[name] = np.full((n_cells, study.trials, width), np.nan, dtype=np.float32)
+    done = np.zeros((n_cells, study.trials), dtype=bool)
+    steps = np.zeros((n_cells, study.trials), dtype=np.int64)
     refs = reference_cells(study)
     trace_rows: dict[int, np.ndarray] = {}
+    ckpt = _Checkpoint(opt.checkpoint, study, opt.checkpoint_every_s)
     trace_t = np.zeros(0)
+    if opt.resume:
+        loaded = ckpt.load(per_trial, done, steps, trace_rows)
+        if loaded is not None:
+            trace_t = loaded
+            stats.extra["resumed"] = int(done.sum())
+            if log is not None:
+                log(f"resuming: {int(done.sum())} trajectories from {opt.checkpoint}")
     ran = np.zeros(n_cells, dtype=np.int64)
     succ = np.zeros(n_cells, dtype=np.int64)
     adaptive = study.adaptive.enabled
@@ -310,38 +381,48 @@ def run_study(study: Study, options: RunOptions | None = None,
     t0 = time.perf_counter()
     planned = n_cells * first
     with _Executor(opt) as ex, _Progress(opt.progress, planned, study.name) as bar:
-        while cells.size:
-            tasks = plan_chunks(study, cells, trials, ex.chunk_size(int(cells.size)))
-            stats.rounds += 1
-            for res in ex.run(tasks, bar):
-                for name in per_trial:
-                    per_trial[name][res.cells, res.trials] = getattr(res, name)
-                stats.trajectories += int(res.cells.shape[0])
-                stats.physics_steps += int(res.physics_steps.sum())
-                stats.chunks += 1
-                for r, row in enumerate(res.trace_rows):
-                    trace_rows[int(res.cells[row])] = res.trace_y_m[r]
-                    trace_t = res.trace_t_s
-            np.add.at(ran, cells, 1)
-            np.add.at(succ, cells, (per_trial["outcome"][cells, trials]
-                                    == int(Outcome.SUCCESS)).astype(np.int64))
-            if not adaptive:
-                break
-            todo = np.flatnonzero(_undecided(study, succ, ran))
-            if not todo.size:
-                break
-            start = ran[todo]
-            stop = np.minimum(start + study.adaptive.batch_trials, study.trials)
-            counts = stop - start
-            cells = np.repeat(todo, counts)
-            trials = np.concatenate([np.arange(a, b) for a, b in zip(start, stop,
-                                                                     strict=True)])
-            planned += int(cells.size)
-            bar.set_total(planned)
-            if log is not None:
-                log(f"adaptive round {stats.rounds + 1}: {todo.size} cells undecided "
-                    f"({study.adaptive.rule} rule), {cells.size} more trajectories")
+        try:
+            while cells.size:
+                todo_items = ~done[cells, trials]
+                bar.chunk_done(int(np.count_nonzero(~todo_items)))
+                tasks = plan_chunks(study, cells[todo_items], trials[todo_items],
+                                    ex.chunk_size(int(np.count_nonzero(todo_items))))
+                stats.rounds += 1
+                for res in ex.run(tasks, bar):
+                    for name in per_trial:
+                        per_trial[name][res.cells, res.trials] = getattr(res, name)
+                    done[res.cells, res.trials] = True
+                    steps[res.cells, res.trials] = res.physics_steps
+                    stats.trajectories += int(res.cells.shape[0])
+                    stats.chunks += 1
+                    for r, row in enumerate(res.trace_rows):
+                        trace_rows[int(res.cells[row])] = res.trace_y_m[r]
+                        trace_t = res.trace_t_s
+                    ckpt.save(per_trial, done, steps, trace_rows, trace_t)
+                np.add.at(ran, cells, 1)
+                np.add.at(succ, cells, (per_trial["outcome"][cells, trials]
+                                        == int(Outcome.SUCCESS)).astype(np.int64))
+                if not adaptive:
+                    break
+                todo = np.flatnonzero(_undecided(study, succ, ran))
+                if not todo.size:
+                    break
+                start = ran[todo]
+                stop = np.minimum(start + study.adaptive.batch_trials, study.trials)
+                cells = np.repeat(todo, stop - start)
+                trials = np.concatenate([np.arange(a, b) for a, b in zip(start, stop,
+                                                                         strict=True)])
+                planned += int(cells.size)
+                bar.set_total(planned)
+                if log is not None:
+                    log(f"adaptive round {stats.rounds + 1}: {todo.size} cells undecided "
+                        f"({study.adaptive.rule} rule), {cells.size} more trajectories")
+        except BaseException:
+            ckpt.save(per_trial, done, steps, trace_rows, trace_t, force=True)
+            raise
     stats.wall_s = time.perf_counter() - t0
+    stats.physics_steps = int(steps.sum())
+    stats.extra["total_run"] = int(done.sum())
     stats.peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     traces: dict[str, Any] = {}
     if trace_rows and all(int(c) in trace_rows for c in refs):
@@ -350,8 +431,9 @@ def run_study(study: Study, options: RunOptions | None = None,
         traces = {"time_s": trace_t, "y_m": np.stack([trace_rows[int(c)] for c in refs]),
                   "y0": st.grid.y0_m[iy], "z0": st.grid.z0_m[iz], "trial": 0}
     ds = build_dataset(study, per_trial, traces, physics_steps=stats.physics_steps,
-                       adaptive={"run": stats.trajectories, "fixed": stats.fixed_trajectories}
+                       adaptive={"run": int(done.sum()), "fixed": stats.fixed_trajectories}
                        if adaptive else None)
+    ckpt.remove()
     return ds, stats
 
 

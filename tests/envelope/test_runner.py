@@ -100,6 +100,34 @@ def test_zone_rule_keeps_the_zones_of_the_full_run():
                                   full["trial_outcome"].values[ran])
 
 
+def test_an_interrupted_run_resumes_to_the_same_file(tmp_path, tiny_result, monkeypatch):
+    """Ctrl-C after two chunks leaves a checkpoint; --resume runs only the rest and writes
+    the file an uninterrupted run writes."""
+    import envelope.runner as runner
+
+    real = runner.run_chunk
+    calls = {"n": 0}
+
+    def flaky(task, **kw):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(task, **kw)
+
+    ckpt = tmp_path / "tiny.nc.partial.npz"
+    opts = RunOptions(progress=False, chunk_size=3, checkpoint=ckpt, resume=True)
+    monkeypatch.setattr(runner, "run_chunk", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(tiny_study(), opts)
+    assert ckpt.is_file()
+    monkeypatch.setattr(runner, "run_chunk", real)
+    ds, stats = run_study(tiny_study(), opts)
+    assert stats.extra["resumed"] == 6
+    assert stats.trajectories == 6
+    assert not ckpt.exists()
+    assert write_result(ds, tmp_path / "r.nc").read_bytes() == tiny_result.read_bytes()
+
+
 @pytest.mark.slow
 def test_local_cluster_gives_the_same_file(tmp_path, tiny_result):
     """--workers 2 (Dask LocalCluster, single-threaded processes) = in-process, to the byte."""
