@@ -63,7 +63,7 @@ class Attempt:
     engaged_t_s: float | None = None
     abort_cause: str | None = None
     core_abort_reason: str | None = None
-    phases: list[tuple[str, float, str]] = field(default_factory=list)
+    phases: list[tuple[str, float, str, str]] = field(default_factory=list)
     touchdown: dict[str, Any] | None = None
     landed_t_s: float | None = None
     outcome: str | None = None
@@ -408,7 +408,7 @@ class LandingFlow:
         a = self._attempt
         if a is None:
             return
-        a.phases.append((after.name, now, reason.name))
+        a.phases.append((after.name, now, reason.name, self._last_reason_text))
         if after is Phase.ABORT:
             a.core_abort_reason = reason.name
         self._decide("landing.transition", from_phase=before.name, to_phase=after.name,
@@ -439,7 +439,8 @@ class LandingFlow:
             "outcome": outcome, "success": success, "strategy": a.strategy.name,
             "conductor_id": a.conductor_id, "abort_cause": a.abort_cause,
             "core_abort_reason": a.core_abort_reason,
-            "phases": [{"phase": p, "t_s": t, "reason": r} for p, t, r in a.phases],
+            "phases": [{"phase": p, "t_s": t, "reason": r, "text": x}
+                       for p, t, r, x in a.phases],
             "requested_t_s": a.requested_t_s, "engaged_t_s": a.engaged_t_s,
             "landed_t_s": a.landed_t_s, "mode_before": a.mode_before,
             "final_mode": mode_name(hb.custom_mode) if hb else "UNKNOWN",

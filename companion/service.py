@@ -383,6 +383,10 @@ class CompanionService(LandingFlow, ServiceViews):
             self._last_reason = reason
             self._last_reason_text = describe_transition(self.landing_params, reason, obs,
                                                          prev, now)
+            cause = self._attempt.abort_cause if self._attempt is not None else None
+            if reason is Reason.PILOT_ABORT and cause not in (None, "pilot_request"):
+                # A watchdog aborts through the core's abort input: name the real cause.
+                self._last_reason_text = f"abort: {cause.replace('_', ' ')} (watchdog)"
             if self._attempt is not None:
                 self._transition(now, before, after, reason)
         if self.activity is Activity.ENGAGING and engage:

@@ -87,15 +87,16 @@ def vehicle_name() -> str:
 
 def make_settings(tmp_path: Path, *, port: int, vehicle: str, mqtt_port: int = BROKER_PORT,
                   **sections: dict[str, Any]) -> Settings:
-    """Settings for a service against a fake FCU: quick climb-out, lenient overrun limit
-    (the shared CI machine is loaded; the overrun test sets its own)."""
+    """Settings for a service against a fake FCU: quick climb-out, lenient overrun and
+    telemetry-age limits (the 2-core CI machine is loaded: a 0.2 s scheduling stall in the
+    in-process fake FCU aborted a landing there; the watchdog tests set their own)."""
     base: dict[str, dict[str, Any]] = {
         "mavlink": {"url": f"tcp:127.0.0.1:{port}", "reconnect_min_s": 0.05,
                     "reconnect_max_s": 0.5},
         "mqtt": {"vehicle": vehicle, "port": mqtt_port, "reconnect_min_s": 0.05,
                  "reconnect_max_s": 0.5, "keepalive_s": 2},
         "records": {"directory": str(tmp_path / "records"), "flush_period_s": 0.2},
-        "watchdogs": {"overrun_abort_count": 1000},
+        "watchdogs": {"overrun_abort_count": 1000, "telemetry_stale_s": 0.5},
         "wind": {"filter_tau_s": 0.5},
         "control": {"landing": {"climb_out_max_s": 1.5}},
         "logging": {"format": "console"},

@@ -115,6 +115,8 @@ async def test_telemetry_stale_aborts(tmp_path: Path, broker: int) -> None:
         fcu.send_telemetry = False
         res = await finished(svc)
         assert res["abort_cause"] == "telemetry_stale"
+        abort = next(p for p in res["phases"] if p["phase"] == "ABORT")
+        assert abort["text"] == "abort: telemetry stale (watchdog)"   # what the pilot read
         fcu.send_telemetry = True
         assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
 
