@@ -2,7 +2,9 @@
 
 One "trajectory-step" is one 400 Hz physics step of one trajectory: LLFC cascade + mixer,
 wind filter, 8 motors, 4 coaxial pairs, drag, contact, RK4 rigid body. The vehicles hover
-in HOLD in 20 km/h Von Kármán crosswind (wind noise drawn per trajectory, included in the
+in HOLD 2 m above the conductor (where a landing starts; until 2026-12-13 the bench hovered
+them at the conductor's height, inside it, which also timed contact forces every step)
+in 20 km/h Von Kármán crosswind (wind noise drawn per trajectory, included in the
 timing). Prints a table and ends with one JSON line.
 
 Usage: python bench/physics.py [--quick]
@@ -25,7 +27,7 @@ from sim_bridge.physics.wind import WindParams, draw_wind_noise
 
 def _rate(n: int, n_steps: int, repeats: int) -> tuple[float, float]:
     sim = Simulator(n=n, seed=7, wind=WindParams(mean_speed_m_s=20 / 3.6))
-    sim.reset(np.tile([0.0, 0.0, -20.0], (n, 1)), 0.0)
+    sim.reset(np.tile([0.0, 0.0, -22.0], (n, 1)), 0.0)
     sim.set_inputs(mode=LLFCMode.HOLD)
     sim.advance(n_steps)  # warm-up: compile / page in
     best = float("inf")
@@ -39,7 +41,7 @@ def _rate(n: int, n_steps: int, repeats: int) -> tuple[float, float]:
 def _step_us_n1(calls: int) -> float:
     """Wall time of one single-step advance at N = 1 (what the fake FCU pays per tick)."""
     sim = Simulator(n=1, seed=7, wind=WindParams(mean_speed_m_s=20 / 3.6))
-    sim.reset(np.array([[0.0, 0.0, -20.0]]), 0.0)
+    sim.reset(np.array([[0.0, 0.0, -22.0]]), 0.0)
     sim.set_inputs(mode=LLFCMode.HOLD)
     noise = draw_wind_noise(sim.rngs, 1)
     state = sim.state

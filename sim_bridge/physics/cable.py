@@ -399,7 +399,21 @@ def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
     cond = -1
     seated = False
     fx = fy = fz = mx = my = mz = 0.0
+    # Broad phase: every point of the cage and legs lies within ``reach`` of the CoM, and
+    # conductor j lies at lateral offset ``off`` with z in [−h, −h + sag]; a conductor
+    # farther than reach + radius cannot touch (skipping it changes no number).
+    a = G.legs_half_length_m
+    wmax = max(cw, wt)
+    zmax = max(abs(zt), abs(zl))
+    reach = math.sqrt(a * a + wmax * wmax + zmax * zmax) + rad
+    lateral = -math.sin(C.span_yaw_rad) * px + math.cos(C.span_yaw_rad) * py
+    z_lo = min(-C.height_m, -C.height_m + C.sag_m)
+    z_hi = max(-C.height_m, -C.height_m + C.sag_m)
+    dv = max(z_lo - pz, pz - z_hi, 0.0)
     for j in range(C.conductor_offsets_m.shape[0]):
+        dh = lateral - C.conductor_offsets_m[j]
+        if dh * dh + dv * dv > reach * reach:
+            continue
         for k in range(N_CONTACT_STATIONS):
             xk = (k - 1) * G.legs_half_length_m
             yc, zc, _, s = _pierce_t(C, j, px, py, pz, qw, qx, qy, qz, xk)

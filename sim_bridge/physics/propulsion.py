@@ -20,7 +20,9 @@ Momentum model (``kind = 0``, PHYSICS.md 2.2–2.8), per rotor
   (V_c + v_i) ΩR / 2]`` (``μ`` capped at 0.4 in the μ² term, where reverse flow makes the
   formula meaningless), with Glauert's induced velocity ``v_i √(V_p² + (V_c + v_i)²) =
   T / (2ρA)`` solved together by ``n_inflow_iter`` safeguarded Newton steps (v_i ≥ 0)
-  started to the right of the root. Still air gives exactly ``T = k_T Ω²``.
+  started to the right of the root (cold start), or ``N_INFLOW_WARM_ITER`` steps from the
+  previous physics step's inflow (the vehicle keeps it per rotor, ``SimState.inflow_m_s``).
+  Still air gives exactly ``T = k_T Ω²``.
 * Vortex-ring guard: the solver follows the normal working state (the largest root), which
   exists for every finite input, so thrust is continuous and bounded in axial descent
   (it saturates below ``T(v_i + V_c = 0) ≈ 2.1 T_h``). That is Glauert's formal solution:
@@ -81,6 +83,10 @@ MU_BET_MAX = 0.4
 """Advance ratio cap in the BET μ² term (beyond it reverse flow invalidates the formula)."""
 
 _EPS_V2 = 1e-12  # (m/s)², keeps √ and the η_L blend defined at zero speed
+N_INFLOW_WARM_ITER = 1
+"""Newton steps per physics step when warm-started from the previous step's inflow: the
+error left is quadratic in the step's change of inflow (tests pin the trajectory to the
+cold-started solver's)."""
 
 _ONE = np.zeros(1)
 _ONE.setflags(write=False)
@@ -275,8 +281,14 @@ def motor_step_decay_t(P, omega_rad_s, pwm_us, decay, inv_dt_s):
 
 
 @jit
-def rotor_thrust_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s):
-    """Isolated-rotor BET + Glauert thrust (N) and induced velocity (m/s)."""
+def rotor_thrust_warm_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s, vi_prev_m_s):
+    """Isolated-rotor BET + Glauert thrust (N) and induced velocity (m/s).
+
+    ``vi_prev_m_s``: the induced velocity this rotor had at the previous step (finite,
+    >= 0), from which ``N_INFLOW_WARM_ITER`` Newton steps converge (the inflow moves little
+    in one 2.5 ms step); NaN for a cold start, ``P.n_inflow_iter`` steps from the right of
+    the root. Same residual, same root either way.
+    """
     R = P.rotor_radius_m
     rho_a = P.air_density_kg_m3 * math.pi * R * R
     K = 0.5 * P.solidity * P.lift_slope_per_rad * rho_a
@@ -285,11 +297,16 @@ def rotor_thrust_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s):
     t0 = K * P.theta_75_rad * (om_r * om_r / 3.0 + 0.5 * vpe * vpe)  # thrust at V_c + v_i = 0
     slope = 0.5 * K * om_r  # −dT/d(V_c + v_i)
     t_max = t0 - slope * v_climb_m_s  # thrust at v_i = 0
-    vi = math.sqrt(max(t_max, 0.0) / (2.0 * rho_a))
-    if v_climb_m_s < 0.0:
-        vi -= v_climb_m_s
+    if vi_prev_m_s >= 0.0:                                 # False for NaN: cold start
+        vi = vi_prev_m_s
+        n_iter = N_INFLOW_WARM_ITER
+    else:
+        vi = math.sqrt(max(t_max, 0.0) / (2.0 * rho_a))
+        if v_climb_m_s < 0.0:
+            vi -= v_climb_m_s
+        n_iter = P.n_inflow_iter
     vp2 = v_perp_m_s * v_perp_m_s + _EPS_V2
-    for _ in range(P.n_inflow_iter):
+    for _ in range(n_iter):
         u = v_climb_m_s + vi
         s = math.sqrt(vp2 + u * u)
         f = 2.0 * rho_a * vi * s - (t_max - slope * vi)
@@ -300,6 +317,12 @@ def rotor_thrust_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s):
         if vi < 0.0:
             vi = 0.0
     return t_max - slope * vi, vi
+
+
+@jit
+def rotor_thrust_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s):
+    """Isolated-rotor BET + Glauert thrust (N) and induced velocity (m/s), cold start."""
+    return rotor_thrust_warm_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s, math.nan)
 
 
 @jit
@@ -350,26 +373,40 @@ def _table_wrench_t(P, omega_u, omega_l, domega_u, domega_l, spin_upper, vax, va
 
 
 @jit
-def pair_wrench_t(P, omega_u, omega_l, domega_u, domega_l, spin_upper, vax, vay, vaz):
-    """Force (N) and moment (N·m, about the pair reference point) of one pair, body FRD.
-
-    ``omega_*`` rad/s, ``domega_*`` rad/s², ``spin_upper`` ±1, ``v*`` hub velocity relative
-    to the air (FRD, m/s). Returns ``(fx, fy, fz, mx, my, mz)``. Dispatches on ``P.kind``.
-    """
+def pair_wrench_warm_t(P, omega_u, omega_l, domega_u, domega_l, spin_upper, vax, vay, vaz,
+                       vi_u_prev, vi_l_prev):
+    """``pair_wrench_t`` warm-started from the rotors' induced velocities at the previous
+    step (NaN: cold); returns the wrench and the two new induced velocities (m/s; NaN for
+    the table model): ``(fx, fy, fz, mx, my, mz, vi_u, vi_l)``."""
     if P.kind == 1:
-        return _table_wrench_t(P, omega_u, omega_l, domega_u, domega_l, spin_upper,
-                               vax, vay, vaz)
+        fx, fy, fz, mx, my, mz = _table_wrench_t(P, omega_u, omega_l, domega_u, domega_l,
+                                                 spin_upper, vax, vay, vaz)
+        return fx, fy, fz, mx, my, mz, math.nan, math.nan
     vp = math.sqrt(vax * vax + vay * vay)
-    t_u, _vi = rotor_thrust_t(P, omega_u, vp, -vaz)
+    t_u, vi_u = rotor_thrust_warm_t(P, omega_u, vp, -vaz, vi_u_prev)
     eta = lower_efficiency_t(P, vp, t_u)
-    t_l = eta * rotor_thrust_t(P, omega_l, vp, -vaz)[0]
+    t_iso, vi_l = rotor_thrust_warm_t(P, omega_l, vp, -vaz, vi_l_prev)
+    t_l = eta * t_iso
     ux, uy, uz, umx, umy, umz = _hub_loads_t(P, t_u, omega_u, domega_u, spin_upper, vax, vay,
                                              1.0)
     lx, ly, lz, lmx, lmy, lmz = _hub_loads_t(P, t_l, omega_l, domega_l, -spin_upper, vax, vay,
                                              eta)
     d = P.rotor_z_offset_m  # upper hub at (0, 0, −d), lower at (0, 0, +d): r × H
     return (ux + lx, uy + ly, uz + lz,
-            umx + lmx + d * (uy - ly), umy + lmy - d * (ux - lx), umz + lmz)
+            umx + lmx + d * (uy - ly), umy + lmy - d * (ux - lx), umz + lmz, vi_u, vi_l)
+
+
+@jit
+def pair_wrench_t(P, omega_u, omega_l, domega_u, domega_l, spin_upper, vax, vay, vaz):
+    """Force (N) and moment (N·m, about the pair reference point) of one pair, body FRD.
+
+    ``omega_*`` rad/s, ``domega_*`` rad/s², ``spin_upper`` ±1, ``v*`` hub velocity relative
+    to the air (FRD, m/s). Returns ``(fx, fy, fz, mx, my, mz)``. Dispatches on ``P.kind``.
+    Cold inflow start; the vehicle uses ``pair_wrench_warm_t``.
+    """
+    fx, fy, fz, mx, my, mz, _u, _l = pair_wrench_warm_t(
+        P, omega_u, omega_l, domega_u, domega_l, spin_upper, vax, vay, vaz, math.nan, math.nan)
+    return fx, fy, fz, mx, my, mz
 
 
 @jit

@@ -45,7 +45,7 @@ from sim_bridge.physics.propulsion import (
     PropulsionParams,
     hover_omega,
     motor_step_decay_t,
-    pair_wrench_t,
+    pair_wrench_warm_t,
 )
 from sim_bridge.physics.quat import from_euler_t, rotate_inv_t, rotate_t
 from sim_bridge.physics.rigid_body import RB_SIZE, RigidBodyParams, rigid_body_rk4_t
@@ -190,6 +190,8 @@ class SimState(NamedTuple):
     Attributes:
         rb: (N, 13) rigid body ``[pos_ned_m, vel_ned_m_s, q_ned_frd, rate_frd_rad_s]``.
         omega_rotor_rad_s: (N, 8) rotor speeds, motor index order.
+        inflow_m_s: (N, 8) each rotor's induced velocity at the last step, m/s (the
+            propulsion solver's warm start; NaN: not yet solved, a cold start).
         pwm_us: (N, 8) last motor commands, µs.
         accel_ned_m_s2: (N, 3) kinematic acceleration over the last step, NED, m/s².
         wind_ned_m_s: (N, 3) wind (air velocity) at the drone over the last step, NED, m/s.
@@ -208,6 +210,7 @@ class SimState(NamedTuple):
 
     rb: np.ndarray
     omega_rotor_rad_s: np.ndarray
+    inflow_m_s: np.ndarray
     pwm_us: np.ndarray
     accel_ned_m_s2: np.ndarray
     wind_ned_m_s: np.ndarray
@@ -338,6 +341,7 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
     s.wind_ned_m_s[i, 2] = wd
     # motors (dom: scratch row for the rotor accelerations)
     omega = s.omega_rotor_rad_s[i]
+    inflow = s.inflow_m_s[i]
     decay = np.exp(-dt / P.propulsion.motor_tau_s)
     inv_dt = 1.0 / dt
     for m in range(8):
@@ -355,8 +359,11 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
         hz = vaz + p * py_ - q * px_
         u = P.upper_motor[k]
         lo = P.lower_motor[k]
-        gx, gy, gz, nx, ny, nz = pair_wrench_t(P.propulsion, omega[u], omega[lo], dom[u],
-                                               dom[lo], P.pair_spin_upper[k], hx, hy, hz)
+        gx, gy, gz, nx, ny, nz, vi_u, vi_l = pair_wrench_warm_t(
+            P.propulsion, omega[u], omega[lo], dom[u], dom[lo], P.pair_spin_upper[k],
+            hx, hy, hz, inflow[u], inflow[lo])
+        inflow[u] = vi_u
+        inflow[lo] = vi_l
         fx += gx
         fy += gy
         fz += gz
@@ -468,7 +475,8 @@ def initial_state(params: SimParams, wind: WindFilter, wind_x0: np.ndarray,
         pwm[:] = pwm_h
     wind_ned = wind.mean_ned_m_s.copy()
     return SimState(
-        rb=rb, omega_rotor_rad_s=omega, pwm_us=pwm, accel_ned_m_s2=np.zeros((n, 3)),
+        rb=rb, omega_rotor_rad_s=omega, inflow_m_s=np.full((n, 8), np.nan), pwm_us=pwm,
+        accel_ned_m_s2=np.zeros((n, 3)),
         wind_ned_m_s=wind_ned, wind_x=np.array(wind_x0, dtype=np.float64, copy=True),
         llfc=llfc_initial_state(params.llfc, pos, yaw),
         contact_part=np.zeros(n, dtype=np.int64),
