@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from companion.service import CompanionService
+    from sim_bridge.gcs import GroundStation
 
 __all__ = ["run_from_args"]
 
@@ -148,83 +149,6 @@ def sim_verdict(log: Path) -> dict[str, Any] | None:
     return None
 
 
-class GroundStation:
-    """A minimal MAVLink ground station (sysid 255): arm, take off, fly, change mode."""
-
-    def __init__(self, port: int) -> None:
-        from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
-        self.port = port
-        self.m = mavlink
-        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-        self.mav.robust_parsing = True
-        self.last: dict[str, Any] = {}
-        self._writer: asyncio.StreamWriter | None = None
-        self._tasks: list[asyncio.Task[None]] = []
-
-    async def __aenter__(self) -> GroundStation:
-        async with asyncio.timeout(5.0):
-            reader, self._writer = await asyncio.open_connection("127.0.0.1", self.port)
-        self._tasks = [asyncio.create_task(self._read(reader), name="gcs-read"),
-                       asyncio.create_task(self._beat(), name="gcs-beat")]
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
-        if self._writer is not None:
-            self._writer.close()
-
-    async def _read(self, reader: asyncio.StreamReader) -> None:
-        while data := await reader.read(65536):
-            for msg in self.mav.parse_buffer(data) or []:
-                if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
-                    self.last[msg.get_type()] = msg
-
-    async def _beat(self) -> None:
-        m, k = self.m, 0
-        while True:
-            if k % 5 == 0:
-                self.send(self.mav.heartbeat_encode(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID,
-                                                    0, 0, 0))
-            # the pilot's sticks, centred (5 Hz RC override)
-            self.send(self.mav.rc_channels_override_encode(
-                1, 1, 1500, 1500, 1500, 1500, *([65535] * 4), *([0] * 10)))
-            k += 1
-            await asyncio.sleep(0.2)
-
-    def send(self, msg: Any) -> None:
-        if self._writer is not None:
-            self._writer.write(bytes(msg.pack(self.mav)))
-
-    def command(self, cmd: int, *p: float) -> None:
-        params = [float(x) for x in p] + [0.0] * (7 - len(p))
-        self.send(self.mav.command_long_encode(1, 1, cmd, 0, *params))
-
-    def set_mode(self, mode: int) -> None:
-        self.command(self.m.MAV_CMD_DO_SET_MODE, self.m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
-
-    def goto_local(self, north_m: float, east_m: float, down_m: float) -> None:
-        self.send(self.mav.set_position_target_local_ned_encode(
-            0, 1, 1, self.m.MAV_FRAME_LOCAL_NED, 3576, north_m, east_m, down_m,
-            0, 0, 0, 0, 0, 0, 0, 0))
-
-    def mode(self) -> int | None:
-        hb = self.last.get("HEARTBEAT")
-        return None if hb is None else int(hb.custom_mode)
-
-    def armed(self) -> bool:
-        hb = self.last.get("HEARTBEAT")
-        return bool(hb and hb.base_mode & self.m.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    def position(self) -> tuple[float, float, float] | None:
-        lp = self.last.get("LOCAL_POSITION_NED")
-        return None if lp is None else (float(lp.x), float(lp.y), float(lp.z))
-
-
 async def wait_for(cond: Callable[[], Any], timeout_s: float, what: str,
                    poll_s: float = 0.05, action: Callable[[], None] | None = None,
                    every_s: float = 0.5) -> Any:
@@ -246,13 +170,15 @@ async def wait_for(cond: Callable[[], Any], timeout_s: float, what: str,
 
 async def fly_to_ready_spot(gcs: GroundStation, svc: CompanionService) -> None:
     """Arm, take off, fly beside the conductor, trim the height on the LiDAR, LOITER."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
     await wait_for(lambda: gcs.mode() is not None, 15.0, "the autopilot heartbeat")
-    gcs.command(gcs.m.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 1e5)     # LOCAL_POSITION_NED 10 Hz
+    gcs.interval(32, 10.0)                                       # LOCAL_POSITION_NED 10 Hz
     await wait_for(lambda: gcs.mode() == GUIDED, 30.0, "GUIDED (GPS lock)",
                    action=lambda: gcs.set_mode(GUIDED))
     await wait_for(gcs.armed, 15.0, "arming",
-                   action=lambda: gcs.command(gcs.m.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-    gcs.command(gcs.m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 21.5)
+                   action=lambda: gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 21.5)
     await wait_for(lambda: (p := gcs.position()) is not None and -p[2] > 20.5, 60.0,
                    "the take-off")
     p = gcs.position()
@@ -363,7 +289,10 @@ async def _with_stack(args: argparse.Namespace, stack: contextlib.AsyncExitStack
     stack.push_async_callback(_stop_service)
     panel = await stack.enter_async_context(PanelServer(svc, panel_cfg))
     print(f"panel:  {panel.url}\ntoken:  {panel.token}", flush=True)
-    gcs = await stack.enter_async_context(GroundStation(fcu_port))
+    from sim_bridge.gcs import GroundStation
+
+    # the pilot's sticks centred (a GCS's RC override at 5 Hz)
+    gcs = await stack.enter_async_context(GroundStation(fcu_port, sticks_us=(1500,) * 4))
     print("ground station: take-off and flight to the ready-to-align spot ...", flush=True)
     await _race(fly_to_ready_spot(gcs, svc), service_task)
     print(f"ready: {READY_Y_M} m beside the conductor, {READY_H_M} m above it, LOITER",

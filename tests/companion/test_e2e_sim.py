@@ -18,9 +18,9 @@ import pytest
 from companion.api import Activity
 from companion.records import load_record
 from companion.service import CompanionService
+from sim_bridge.gcs import GroundStation as Gcs
 from tests.companion.conftest import free_port, make_settings, running, vehicle_name, wait_for
 from tests.companion.flight import ready
-from tests.companion.gcs import Gcs
 
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.asyncio]
 

@@ -24,24 +24,12 @@ from companion.api import Activity
 from companion.control.phases import Phase
 from companion.service import CompanionService
 from tests.companion.conftest import free_port, make_settings
+from tests.companion.conftest import wait_for as wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 GUIDED, LOITER, BRAKE, ALT_HOLD = 4, 5, 17, 2
 HANDBACK_MODES = {LOITER, BRAKE, ALT_HOLD}
 Y0_M, H0_M = 0.8, 2.0
-
-
-async def wait_until(cond: Callable[[], Any], timeout_s: float, what: str,
-                     poll_s: float = 0.02) -> Any:
-    """Poll ``cond`` until truthy; TimeoutError naming ``what``."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = cond()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"timed out after {timeout_s} s waiting for {what}")
-        await asyncio.sleep(poll_s)
 
 
 def json_lines(path: Path) -> list[dict[str, Any]]:

@@ -240,7 +240,7 @@ async def test_guided_rejected_by_the_autopilot(tmp_path: Path,
     """The pilot flies LOITER in the ready zone and asks for a landing; the autopilot
     refuses GUIDED (COMMAND_ACK DENIED): the attempt ends as engage_failed, the companion
     is idle, no setpoint was ever sent and the vehicle stays in the pilot's LOITER."""
-    from tests.companion.gcs import Gcs
+    from sim_bridge.gcs import GroundStation as Gcs
     from tests.reliability.stack import LOITER
 
     vehicle = vehicle_name()

@@ -1,5 +1,6 @@
-"""A minimal ground station for the end-to-end test: a second TCP client of the simulator
-(sysid 255, compid 190) that arms, takes off and flies the vehicle like a pilot would."""
+"""A minimal MAVLink ground station: a TCP client of the fake FCU (sysid 255, compid 190)
+that arms, takes off and flies the vehicle the way a pilot's GCS would. The demo flies the
+drone to the landing start with it; the end-to-end and fault tests use it as the pilot."""
 
 from __future__ import annotations
 
@@ -11,10 +12,11 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 
-class Gcs:
-    """``async with Gcs(port) as g:`` — send commands, read the autopilot's state."""
+class GroundStation:
+    """``async with GroundStation(port) as g:`` — send commands, read the autopilot's state."""
 
-    def __init__(self, port: int, host: str = "127.0.0.1") -> None:
+    def __init__(self, port: int, host: str = "127.0.0.1",
+                 sticks_us: tuple[int, int, int, int] | None = None) -> None:
         self.host, self.port = host, port
         self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.mav.robust_parsing = True
@@ -23,10 +25,10 @@ class Gcs:
         self.texts: list[str] = []
         self._writer: asyncio.StreamWriter | None = None
         self._tasks: list[asyncio.Task[None]] = []
-        self.sticks_us: tuple[int, int, int, int] | None = None
-        """RC override of roll, pitch, throttle, yaw (None: none sent)."""
+        self.sticks_us: tuple[int, int, int, int] | None = sticks_us
+        """RC override of roll, pitch, throttle, yaw, µs, at 5 Hz (None: none sent)."""
 
-    async def __aenter__(self) -> Gcs:
+    async def __aenter__(self) -> GroundStation:
         async with asyncio.timeout(5):
             reader, self._writer = await asyncio.open_connection(self.host, self.port)
         loop = asyncio.get_running_loop()
@@ -95,7 +97,7 @@ class Gcs:
 
     def position(self) -> tuple[float, float, float] | None:
         lp = self.last.get("LOCAL_POSITION_NED")
-        return None if lp is None else (lp.x, lp.y, lp.z)
+        return None if lp is None else (float(lp.x), float(lp.y), float(lp.z))
 
     async def until(self, cond: Any, timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
