@@ -48,9 +48,8 @@ services:
     logging: *logging
     ports: ["1883:1883"]
     volumes:
-      - ./mosquitto/mosquitto.bench.conf:/mosquitto/config/mosquitto.conf:ro
+      - ./mosquitto/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
       - ./mosquitto/acl:/mosquitto/config/acl:ro
-      - ./mosquitto/acl.anonymous:/mosquitto/config/acl.anonymous:ro
       - ./mosquitto/passwd:/mosquitto/config/passwd:ro
     healthcheck:
       test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -p 1883 -u $${MQTT_HEALTH_USER:-health} -P $${MQTT_HEALTH_PASSWORD:-health} -t '$$SYS/broker/uptime' -C 1 -W 3 >/dev/null"]
@@ -67,9 +66,11 @@ services:
     logging: *logging
     user: "10001:10001"
     command: ["sim", "--tcp", "0.0.0.0:5760", "--tcp", "0.0.0.0:5762",
-              "--udp-out", "host.docker.internal:14550", "--mqtt", "mosquitto:1884",
-              "--vehicle", "sim", "--wind-kmh", "${SIM_WIND_KMH:-10}", "--sigma-kmh", "3.6",
+              "--udp-out", "host.docker.internal:14550", "--mqtt", "mosquitto:1883",
+              "--mqtt-username", "lidar", "--vehicle", "sim", "--wind-kmh", "${SIM_WIND_KMH:-10}", "--sigma-kmh", "3.6",
               "--log-json"]
+    environment:
+      LINELANDER_SIM_MQTT_PASSWORD: ${MQTT_LIDAR_PASSWORD:?set MQTT_LIDAR_PASSWORD in deploy/.env}
     extra_hosts: ["host.docker.internal:host-gateway"]
     ports: ["5762:5762"]          # a second client (MAVProxy, QGC over TCP) on 5762
     depends_on:

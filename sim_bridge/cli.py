@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
+import os
 import time
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 from sim_bridge.errors import ConfigError
@@ -22,6 +24,8 @@ if TYPE_CHECKING:
 __all__ = ["add_arguments", "main", "run", "settings_from_args"]
 
 PHYSICS_HZ = 400
+MQTT_PASSWORD_ENV = "LINELANDER_SIM_MQTT_PASSWORD"
+"""Environment variable holding the simulated LiDAR's broker password."""
 LIDAR_DEFAULTS = {"rate_hz": 15.0, "latency_s": 0.05, "dropout_probability": 0.02}
 """``LidarParams`` defaults, repeated so that building the parser imports no physics
 (``tests/sim_bridge/test_cli.py`` checks they agree)."""
@@ -87,6 +91,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     net.add_argument("--mqtt", default="127.0.0.1:1883", metavar="HOST[:PORT]",
                      help="MQTT broker for the simulated LiDAR (default 127.0.0.1:1883; "
                           "'none' to disable)")
+    net.add_argument("--mqtt-username", default=None, metavar="USER",
+                     help="broker user for the simulated LiDAR (the password is read from "
+                          f"the environment variable {MQTT_PASSWORD_ENV}, never from the "
+                          "command line); default: anonymous")
     net.add_argument("--vehicle", default="sim",
                      help="vehicle name in the MQTT topics linelander/<vehicle>/... "
                           "(default sim)")
@@ -153,9 +161,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      choices=("debug", "info", "warning", "error"))
 
 
-def settings_from_args(args: argparse.Namespace, *, epoch_unix_s: float | None = None
-                       ) -> ServerSettings:
-    """Validate the parsed options into ``ServerSettings`` (ConfigError if unusable)."""
+def settings_from_args(args: argparse.Namespace, *, epoch_unix_s: float | None = None,
+                       environ: Mapping[str, str] | None = None) -> ServerSettings:
+    """Validate the parsed options into ``ServerSettings`` (ConfigError if unusable);
+    ``environ`` (default ``os.environ``) supplies the MQTT password."""
     from sim_bridge.fcu.params import SR_GROUPS
     from sim_bridge.fcu.telemetry import GeoOrigin
     from sim_bridge.physics.cable import CableParams
@@ -204,7 +213,14 @@ def settings_from_args(args: argparse.Namespace, *, epoch_unix_s: float | None =
         _address(u) for u in (args.udp_out or ["127.0.0.1:14550"])]
     tcp = [_address(t) for t in (args.tcp or ["127.0.0.1:5760"])]
     mqtt = None if args.mqtt.lower() == "none" else _address(args.mqtt, 1883)
+    password = (os.environ if environ is None else environ).get(MQTT_PASSWORD_ENV)
+    if password is not None and not args.mqtt_username:
+        raise ConfigError(f"{MQTT_PASSWORD_ENV} is set but --mqtt-username is not")
+    if args.mqtt_username and password is None:
+        raise ConfigError(f"--mqtt-username {args.mqtt_username} needs the password in "
+                          f"the environment variable {MQTT_PASSWORD_ENV}")
     return ServerSettings(world=world, tcp=tuple(tcp), udp_out=tuple(udp), mqtt=mqtt,
+                          mqtt_username=args.mqtt_username, mqtt_password=password,
                           vehicle=args.vehicle, speedup=args.speedup,
                           stats_interval_s=max(args.stats_interval_s, 0.0))
 

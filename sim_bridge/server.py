@@ -60,6 +60,10 @@ class ServerSettings:
     tcp: tuple[Address, ...] = (("127.0.0.1", 5760),)
     udp_out: tuple[Address, ...] = (("127.0.0.1", 14550),)
     mqtt: Address | None = ("127.0.0.1", 1883)
+    mqtt_username: str | None = None
+    """Broker user of the simulated LiDAR (the ``lidar`` user of deploy/mosquitto/acl);
+    None: connect anonymously."""
+    mqtt_password: str | None = field(default=None, repr=False)
     vehicle: str = "sim"
     speedup: float = 1.0
     lockstep: bool = False
@@ -74,6 +78,11 @@ class ServerSettings:
             raise ConfigError(f"stats_interval_s must be >= 0, got {self.stats_interval_s}")
         if not self.vehicle or any(c in self.vehicle for c in "/#+ "):
             raise ConfigError(f"vehicle must be a plain MQTT topic level, got {self.vehicle!r}")
+        if self.mqtt_password is not None and not self.mqtt_username:
+            raise ConfigError("an MQTT password needs an MQTT username")
+        if self.mqtt_username is not None and (
+                not self.mqtt_username or any(c in self.mqtt_username for c in ":\x00")):
+            raise ConfigError(f"bad MQTT username {self.mqtt_username!r}")
         for host, port in (*self.tcp, *self.udp_out, *([self.mqtt] if self.mqtt else [])):
             if not host or not 0 <= int(port) <= 65535:
                 raise ConfigError(f"bad address {host}:{port}")
@@ -367,6 +376,7 @@ class SimServer:
 
     async def _mqtt_loop(self) -> None:
         import aiomqtt
+        from aiomqtt.exceptions import MqttConnectError
 
         host, port = self.settings.mqtt  # type: ignore[misc]
         backoff = 0.5
@@ -374,6 +384,8 @@ class SimServer:
             try:
                 async with aiomqtt.Client(
                         host, port, identifier=f"linelander-sim-{self.settings.vehicle}",
+                        username=self.settings.mqtt_username,
+                        password=self.settings.mqtt_password,
                         will=aiomqtt.Will(self.status_topic, b"offline", qos=1, retain=True),
                         keepalive=5, timeout=5.0) as client:
                     try:
@@ -390,7 +402,10 @@ class SimServer:
                                                      retain=True)
             except aiomqtt.MqttError as exc:
                 self.counters["mqtt_errors"] += 1
-                self.log.warning("mqtt.lost", error=str(exc), retry_s=round(backoff, 2))
+                # a refused login (bad credentials, ACL) is a connect error, not a loss
+                event = ("mqtt.connect_failed" if isinstance(exc, MqttConnectError)
+                         else "mqtt.lost")
+                self.log.warning(event, error=str(exc), retry_s=round(backoff, 2))
                 await asyncio.sleep(backoff * (1.0 + 0.5 * random.random()))
                 backoff = min(backoff * 2.0, 10.0)
 

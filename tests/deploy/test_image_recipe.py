@@ -208,22 +208,20 @@ def test_check_config_with_the_image_defaults(image_venv: Path, tmp_path: Path) 
 
 
 class BenchBroker:
-    """Mosquitto with deploy/mosquitto/mosquitto.bench.conf, ports and paths made local."""
+    """Mosquitto with deploy/mosquitto/mosquitto.conf, port and paths made local."""
 
     def __init__(self, tmp: Path) -> None:
-        self.auth_port, self.anon_port = free_port(), free_port()
+        self.auth_port = free_port()
         cfg = tmp / "mosquitto"
         cfg.mkdir()
-        for name in ("acl", "acl.anonymous"):
-            shutil.copy2(ROOT / "deploy" / "mosquitto" / name, cfg / name)
+        shutil.copy2(ROOT / "deploy" / "mosquitto" / "acl", cfg / "acl")
         passwd = cfg / "passwd"
         self.users = {"companion": "s3cret-c", "lidar": "s3cret-l", "panel": "s3cret-p"}
         for i, (u, p) in enumerate(self.users.items()):
             subprocess.run(["mosquitto_passwd", *(["-c"] if i == 0 else []), "-b", str(passwd),
                             u, p], check=True, capture_output=True, timeout=10)
-        text = (ROOT / "deploy" / "mosquitto" / "mosquitto.bench.conf").read_text()
+        text = (ROOT / "deploy" / "mosquitto" / "mosquitto.conf").read_text()
         text = (text.replace("listener 1883", f"listener {self.auth_port} 127.0.0.1")
-                .replace("listener 1884", f"listener {self.anon_port} 127.0.0.1")
                 .replace("/mosquitto/config/", f"{cfg}/"))
         # Run as root, mosquitto drops to user "mosquitto", which cannot read tmp_path.
         (cfg / "mosquitto.conf").write_text(f"user {getpass.getuser()}\n{text}")
@@ -232,11 +230,10 @@ class BenchBroker:
 
     def up(self) -> bool:
         import socket
-        for port in (self.auth_port, self.anon_port):
-            try:
-                socket.create_connection(("127.0.0.1", port), 0.2).close()
-            except OSError:
-                return False
+        try:
+            socket.create_connection(("127.0.0.1", self.auth_port), 0.2).close()
+        except OSError:
+            return False
         return True
 
 
@@ -291,13 +288,16 @@ def test_entry_command_and_health_against_the_fake_fcu(image_venv: Path, tmp_pat
     with sim_log.open("wb") as out:
         sim = subprocess.Popen(
             [sys.executable, "-m", "linelander_cli", "sim", "--tcp", f"127.0.0.1:{port}",
-             "--udp-out", "none", "--mqtt", f"127.0.0.1:{b.anon_port}", "--vehicle", vehicle,
-             "--start-above-cable", "0.8,2.0", "--log-json"], cwd=ROOT, stdout=out,
-            stderr=subprocess.STDOUT)
+             "--udp-out", "none", "--mqtt", f"127.0.0.1:{b.auth_port}", "--mqtt-username",
+             "lidar", "--vehicle", vehicle, "--start-above-cable", "0.8,2.0", "--log-json"],
+            cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
+            env={**os.environ, "LINELANDER_SIM_MQTT_PASSWORD": b.users["lidar"]})
     comp: subprocess.Popen[bytes] | None = None
     try:
         _wait(lambda: any(e.get("event") == "sim.started" for e in _json_lines(sim_log)),
               90.0, "the simulator")
+        _wait(lambda: any(e.get("event") == "mqtt.connected" for e in _json_lines(sim_log)),
+              20.0, "the simulator's LiDAR logged in to the broker as 'lidar'")
         cfg = tmp_path / "companion.yaml"
         shutil.copy2(ROOT / "deploy" / "config" / "companion.field.yaml", cfg)
         health_port = free_port()

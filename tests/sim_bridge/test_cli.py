@@ -76,6 +76,21 @@ def test_bad_options_are_config_errors(argv: tuple[str, ...]) -> None:
         settings_from_args(parse(*argv), epoch_unix_s=0.0)
 
 
+def test_mqtt_credentials_come_from_the_environment() -> None:
+    """--mqtt-username with the password in LINELANDER_SIM_MQTT_PASSWORD (never argv);
+    either without the other is refused; the password is not in the settings' repr."""
+    s = settings_from_args(parse("--mqtt-username", "lidar"), epoch_unix_s=0.0,
+                           environ={"LINELANDER_SIM_MQTT_PASSWORD": "s3cret"})
+    assert (s.mqtt_username, s.mqtt_password) == ("lidar", "s3cret")
+    assert "s3cret" not in repr(s)
+    assert settings_from_args(parse(), epoch_unix_s=0.0, environ={}).mqtt_username is None
+    with pytest.raises(ConfigError, match="LINELANDER_SIM_MQTT_PASSWORD"):
+        settings_from_args(parse("--mqtt-username", "lidar"), epoch_unix_s=0.0, environ={})
+    with pytest.raises(ConfigError, match="--mqtt-username"):
+        settings_from_args(parse(), epoch_unix_s=0.0,
+                           environ={"LINELANDER_SIM_MQTT_PASSWORD": "s3cret"})
+
+
 def test_linelander_sim_subcommand_keeps_hover() -> None:
     """``linelander sim`` sits next to the existing ``linelander hover``."""
     parser = build_parser()

@@ -6,19 +6,25 @@ import asyncio
 import itertools
 import json
 import math
+import os
+import shutil
+import subprocess
 import time
 import uuid
+from pathlib import Path
 
 import aiomqtt
 import pytest
 
 from sim_bridge.physics.cable import CableParams
 from sim_bridge.physics.lidar import LidarParams
+from tests.companion.conftest import broker_up, free_port
 from tests.sim_bridge.conftest import running_sim
 
 pytestmark = [pytest.mark.network, pytest.mark.asyncio]
 
 BROKER = ("127.0.0.1", 1883)
+ROOT = Path(__file__).resolve().parents[2]
 
 
 async def _collect(client: aiomqtt.Client, seconds: float) -> list[tuple[float, str, bytes]]:
@@ -83,3 +89,72 @@ async def test_no_broker_does_not_stop_the_sim() -> None:
         await sim.wait_until(lambda: sim.world.t_s > t0 + 2.0, timeout_s=5.0)
         assert not sim.mqtt_connected.is_set()
         assert sim.counters["mqtt_errors"] >= 1
+
+
+@pytest.fixture
+def auth_broker(tmp_path):  # type: ignore[no-untyped-def]
+    """A private Mosquitto with the deploy configuration's authentication and ACL
+    (deploy/mosquitto/acl, users from a fresh password file) on an ephemeral port."""
+    exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    passwd_exe = shutil.which("mosquitto_passwd")
+    if not Path(exe).exists() or passwd_exe is None:
+        pytest.skip("mosquitto / mosquitto_passwd not installed")
+    passwd = tmp_path / "passwd"
+    for i, (user, secret) in enumerate((("lidar", "lidar-secret"),
+                                        ("companion", "companion-secret"))):
+        subprocess.run([passwd_exe, *(["-c"] if i == 0 else []), "-b", str(passwd), user,
+                        secret], check=True, capture_output=True)
+    acl = tmp_path / "acl"
+    shutil.copy(ROOT / "deploy" / "mosquitto" / "acl", acl)
+    port = free_port()
+    conf = tmp_path / "mosquitto.conf"
+    # as root, mosquitto would drop to its own user, which cannot enter pytest's 0700 tmp
+    stay = "user root\n" if os.geteuid() == 0 else ""
+    conf.write_text(f"{stay}per_listener_settings true\nlistener {port} 127.0.0.1\n"
+                    f"allow_anonymous false\npassword_file {passwd}\nacl_file {acl}\n")
+    log = tmp_path / "mosquitto.log"
+    with log.open("wb") as err:
+        proc = subprocess.Popen([exe, "-c", str(conf)], stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        deadline = time.monotonic() + 5.0
+        while not broker_up(port):
+            if time.monotonic() > deadline or proc.poll() is not None:
+                pytest.fail(f"could not start the private mosquitto: {log.read_text()}")
+            time.sleep(0.05)
+        yield port
+    finally:
+        proc.kill()
+        proc.wait(timeout=5)
+
+
+async def test_lidar_publishes_with_the_deploy_credentials(auth_broker: int) -> None:
+    """Against the deploy broker configuration (no anonymous clients, ACL), the simulator
+    logs in as the ``lidar`` user and the ``companion`` user receives its poses."""
+    vehicle = f"t{uuid.uuid4().hex[:8]}"
+    broker = ("127.0.0.1", auth_broker)
+    async with aiomqtt.Client(*broker, identifier=f"sub-{vehicle}", username="companion",
+                              password="companion-secret") as client:
+        await client.subscribe(f"linelander/{vehicle}/#", qos=1)
+        async with running_sim(lockstep=False, mqtt=broker, vehicle=vehicle,
+                               mqtt_username="lidar", mqtt_password="lidar-secret") as sim:
+            async with asyncio.timeout(10):
+                await sim.mqtt_connected.wait()
+            got = await _collect(client, 1.5)
+    topics = {t for _, t, _ in got}
+    assert f"linelander/{vehicle}/cable_pose" in topics
+    assert f"linelander/{vehicle}/status" in topics
+
+
+async def test_wrong_credentials_are_refused_and_retried(auth_broker: int) -> None:
+    """A wrong password (or none) is refused by the broker: the simulator never counts as
+    connected, counts the refusals and keeps retrying; MAVLink goes on."""
+    broker = ("127.0.0.1", auth_broker)
+    async with running_sim(lockstep=False, mqtt=broker, mqtt_username="lidar",
+                           mqtt_password="wrong", speedup=4.0) as sim:
+        t0 = sim.world.t_s
+        await sim.wait_until(lambda: sim.counters["mqtt_errors"] >= 2, timeout_s=10.0)
+        assert not sim.mqtt_connected.is_set()
+        assert sim.world.t_s > t0
+    async with running_sim(lockstep=False, mqtt=broker, speedup=4.0) as sim:   # anonymous
+        await sim.wait_until(lambda: sim.counters["mqtt_errors"] >= 1, timeout_s=10.0)
+        assert not sim.mqtt_connected.is_set()
