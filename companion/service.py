@@ -9,7 +9,9 @@
 * ``heartbeat`` — our HEARTBEAT at 1 Hz, withheld when the control loop has stalled,
 * ``streams`` — SET_MESSAGE_INTERVAL on connect, re-asserted every few seconds and at
   once for a stream that falls below its rate,
-* ``recorder`` — writes the flight records off the control path.
+* ``recorder`` — writes the flight records off the control path,
+* ``systemd`` — only under a ``Type=notify`` unit (``NOTIFY_SOCKET``): READY=1 after the
+  first tick, WATCHDOG=1 while the control loop ticks (``companion.sdnotify``).
 
 Safety behaviour (each watchdog has one defined reaction; the tests trigger each):
 
@@ -80,6 +82,7 @@ from companion.links.endpoint import (
 from companion.links.mavlink import MavlinkLink, Opener
 from companion.links.mqtt import CableFeed
 from companion.records import FlightRecorder
+from companion.sdnotify import SystemdNotifier
 from companion.sensing import Sensing
 from companion.telemetry import TelemetryStore, age_s
 from companion.views import ServiceViews
@@ -103,13 +106,16 @@ class CompanionService(LandingFlow, ServiceViews):
             the shipped placeholder).
         mavlink_opener: opens the MAVLink transport (tests swap it; default: the URL's).
         clock: monotonic clock, s.  wall_clock: UNIX clock, s (records, unix stamps).
+        notifier: systemd notification (default: from ``NOTIFY_SOCKET``; a no-op without).
     """
 
     def __init__(self, settings: Settings, *, gating_table: LoadedGate | None = None,
                  success_map: SuccessMap | None = None, mavlink_opener: Opener | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+                 wall_clock: Callable[[], float] = time.time,
+                 notifier: SystemdNotifier | None = None) -> None:
         s = self.settings = settings
+        self.notifier = notifier if notifier is not None else SystemdNotifier()
         self._clock, self._wall = clock, wall_clock
         self.table = gating_table or load_gate(s.gating.table_path)
         self.success_map = success_map or load_success_map(s.gating.success_map_path)
@@ -196,6 +202,8 @@ class CompanionService(LandingFlow, ServiceViews):
                      text="companion up, idle: it never resumes a landing on its own")
         try:
             async with asyncio.TaskGroup() as tg:
+                if self.notifier.enabled:
+                    tg.create_task(self._systemd_loop(), name="systemd")
                 tg.create_task(self.link.run(), name="mavlink")
                 tg.create_task(self.feed.run(), name="mqtt")
                 tg.create_task(self._control_loop(), name="control")
@@ -204,6 +212,7 @@ class CompanionService(LandingFlow, ServiceViews):
                 tg.create_task(self.recorder.run(self.settings.records.flush_period_s),
                                name="recorder")
         finally:
+            self.notifier.notify("STOPPING=1")
             self._stop_commanding_on_exit()
 
     def _stop_commanding_on_exit(self) -> None:
@@ -255,11 +264,33 @@ class CompanionService(LandingFlow, ServiceViews):
                 self._overrun(now, late=late, compute_s=done - now)
             await asyncio.sleep(0)              # never starve the other tasks
 
+    def _tick_age_s(self) -> float:
+        return (math.inf if self.last_tick_t_s is None
+                else self._clock() - self.last_tick_t_s)
+
+    def _loop_alive(self) -> bool:
+        """The control loop ticked recently (what the heartbeat and the systemd watchdog
+        vouch for)."""
+        return self._tick_age_s() <= max(0.5, 10.0 * self._period_s)
+
+    async def _systemd_loop(self) -> None:
+        """READY=1 after the first control tick, then WATCHDOG=1 only while the loop ticks:
+        a hung loop lets systemd's WatchdogSec= restart the process."""
+        n = self.notifier
+        while self.ticks == 0:
+            await asyncio.sleep(0.05)
+        n.notify("READY=1")
+        self._decide("systemd.ready", watchdog_s=n.watchdog_s,
+                     text="told systemd the service is ready")
+        while True:
+            if self._loop_alive():
+                n.notify("WATCHDOG=1")
+            await asyncio.sleep(n.ping_period_s)
+
     async def _heartbeat_loop(self) -> None:
         while True:
-            tick_age = (math.inf if self.last_tick_t_s is None
-                        else self._clock() - self.last_tick_t_s)
-            if tick_age <= max(0.5, 10.0 * self._period_s) or self.ticks == 0:
+            tick_age = self._tick_age_s()
+            if self._loop_alive() or self.ticks == 0:
                 self.link.send(self.endpoint.heartbeat(healthy=self._alert is None))
             elif self._clock() - self._hb_withheld_logged > 5.0:
                 self._hb_withheld_logged = self._clock()

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.api import Activity
+from companion.sdnotify import SystemdNotifier
 from companion.service import CompanionService
 from tests.companion.conftest import make_settings, running, vehicle_name, wait_for
 from tests.companion.fake_fcu import GUIDED, FakeFcu, Setpoint
@@ -15,12 +16,14 @@ from tests.companion.fake_fcu import GUIDED, FakeFcu, Setpoint
 
 @contextlib.asynccontextmanager
 async def flying(tmp_path: Path, *, mqtt_port: int = 1883, fcu: dict[str, Any] | None = None,
-                 **sections: dict[str, Any]) -> AsyncIterator[tuple[FakeFcu, CompanionService]]:
+                 notifier: SystemdNotifier | None = None, **sections: dict[str, Any]
+                 ) -> AsyncIterator[tuple[FakeFcu, CompanionService]]:
     """A fake FCU hovering in the ready zone and a service connected to it, ready to start."""
     vehicle = vehicle_name()
     async with FakeFcu(mqtt_port=mqtt_port, vehicle=vehicle, **(fcu or {})) as f:
         svc = CompanionService(make_settings(tmp_path, port=f.port, vehicle=vehicle,
-                                             mqtt_port=mqtt_port, **sections))
+                                             mqtt_port=mqtt_port, **sections),
+                               notifier=notifier or SystemdNotifier(environ={}))
         async with running(svc):
             yield f, svc
 
