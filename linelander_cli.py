@@ -54,7 +54,7 @@ def _sim(args: argparse.Namespace) -> int:
     return run(settings)
 
 
-def _add_sim(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_sim(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from sim_bridge.cli import add_arguments
 
     sim = sub.add_parser(
@@ -85,7 +85,7 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_companion(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_companion(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     # The options are declared here, not imported, so that building the parser imports
     # nothing of the flight code.
     comp = sub.add_parser(
@@ -119,7 +119,7 @@ def _panel(args: argparse.Namespace) -> int:
     return run_from_args(args)
 
 
-def _add_demo(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     # The options are declared here, not imported, so that building the parser imports
     # nothing of the companion.
     from pathlib import Path
@@ -159,7 +159,7 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
     panel.set_defaults(func=_panel)
 
 
-def _add_envelope(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_envelope(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     # envelope.cli imports only argparse at module level; each action imports the study.
     from envelope.cli import add_arguments
 

@@ -32,7 +32,7 @@ def _axis(text: str) -> Any:
     return text
 
 
-def add_arguments(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_arguments(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``envelope`` command group to ``sub``."""
     env = sub.add_parser("envelope", help="Monte Carlo landing-envelope study: success maps, "
                                           "gains sweep, DLS vs TSLS, merged target zone")

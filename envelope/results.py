@@ -402,4 +402,8 @@ def best_gains(ds: Any) -> list[tuple[int, int]]:
     area = ds["zone_area_m2"].isel(strategy=0, wind=0).values
     at = np.nan_to_num(ds["zone_align_time_s"].isel(strategy=0, wind=0).values, nan=np.inf)
     order = np.lexsort((at.ravel(), -np.round(area.ravel(), 9)))
-    return [tuple(int(v) for v in np.unravel_index(int(k), area.shape)) for k in order]
+    pairs = []
+    for k in order:
+        kp, kd = np.unravel_index(int(k), area.shape)  # area is (kp, kd)
+        pairs.append((int(kp), int(kd)))
+    return pairs

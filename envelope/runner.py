@@ -330,9 +330,11 @@ class _Checkpoint:
               else np.zeros((0, trace_t.size), np.float32))
         tmp = self.path.with_name(self.path.name + ".tmp.npz")
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        # mypy matches the **dict against savez's allow_pickle: bool too (the keys never
+        # collide: all start "trial_")
         np.savez(tmp, config_sha256=self.study.config_hash(), done=done, steps=steps,
                  trace_cells=cells, trace_y_m=ys, trace_t_s=trace_t,
-                 **{f"trial_{k}": v for k, v in per_trial.items()})
+                 **{f"trial_{k}": v for k, v in per_trial.items()})  # type: ignore[arg-type]
         tmp.replace(self.path)
         self._last = time.monotonic()
 

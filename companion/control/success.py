@@ -147,7 +147,7 @@ def judge(tol: Tolerances, cable_in_legs_zone: np.ndarray, roll_rad: np.ndarray,
     passed = value < tol.limits
     d = SuccessCheck.VEL_DIRECTION
     passed[..., d] = value[..., d] <= tol.limits[d]
-    return SuccessResult(passed.all(-1), passed, value, tol.limits)
+    return SuccessResult(np.asarray(passed.all(-1)), passed, value, tol.limits)
 
 
 def score_touchdown(td: object, tol: Tolerances | None = None) -> tuple[bool, str]:

@@ -178,7 +178,8 @@ def _row(sources: Phase | frozenset[Phase], when: tuple[Cond | Lit, ...], target
 
 C = Cond
 _INPUT_OK = FINITE_CONDS
-_ENGAGE_OK = (C.ENGAGE, *_INPUT_OK, C.CABLE_VALID, C.FRESH, no(C.CONTACT), no(C.PILOT_ABORT))
+_ENGAGE_OK: tuple[Cond | Lit, ...] = (C.ENGAGE, *_INPUT_OK, C.CABLE_VALID, C.FRESH,
+                                      no(C.CONTACT), no(C.PILOT_ABORT))
 
 TRANSITIONS: tuple[Transition, ...] = (
     # --- aborts, highest priority first --------------------------------------------------

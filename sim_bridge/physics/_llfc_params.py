@@ -5,6 +5,7 @@ parameter protocol). Re-exported by ``sim_bridge.physics.llfc``."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Any, NamedTuple
 
 from sim_bridge.physics import _validate
@@ -220,8 +221,9 @@ class LLFCParams(_LLFCFields):
     def _replace(self, **kwargs: Any) -> LLFCParams:  # re-validate (namedtuple's skips __new__)
         return type(self)(**{**self._asdict(), **kwargs})
 
+    # mypy's synthesized NamedTuple._make admits no override (see cable.CableParams._make)
     @classmethod
-    def _make(cls, iterable: Any) -> LLFCParams:
+    def _make(cls, iterable: Iterable[Any]) -> LLFCParams:  # type: ignore[override]
         return cls(*iterable)
 
 

@@ -93,8 +93,9 @@ an armed touchdown. Disarmed and left alone it tips over about the cable.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from enum import IntEnum
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -178,7 +179,7 @@ class CableParams(_CableParamsFields):
 
     __slots__ = ()
 
-    def __new__(cls, *args: object, **kwargs: object) -> CableParams:
+    def __new__(cls, *args: Any, **kwargs: Any) -> CableParams:
         self = super().__new__(cls, *args, **kwargs)
         offsets = _validate.finite_array("conductor_offsets_m", self.conductor_offsets_m)
         if offsets.ndim != 1 or offsets.size < 1:
@@ -207,9 +208,10 @@ class CableParams(_CableParamsFields):
             _validate.non_negative("friction_coefficient", self.friction_coefficient),
         )
 
+    # so that _replace validates too; mypy's synthesized NamedTuple._make admits no override
     @classmethod
-    def _make(cls, iterable: object) -> CableParams:  # so that _replace validates too
-        return cls(*iterable)  # type: ignore[misc]
+    def _make(cls, iterable: Iterable[Any]) -> CableParams:  # type: ignore[override]
+        return cls(*iterable)
 
 
 class _DroneGeometryFields(NamedTuple):
@@ -278,9 +280,10 @@ class DroneGeometry(_DroneGeometryFields):
         return super().__new__(cls, half_width, top, bottom, w, legs_bottom, t, a, k_latch,
                                c_latch)
 
+    # so that _replace validates too; mypy's synthesized NamedTuple._make admits no override
     @classmethod
-    def _make(cls, iterable: object) -> DroneGeometry:  # so that _replace validates too
-        return cls(*iterable)  # type: ignore[misc]
+    def _make(cls, iterable: Iterable[Any]) -> DroneGeometry:  # type: ignore[override]
+        return cls(*iterable)
 
 
 def contact_omega_dt(cable: CableParams, mass_kg: float = 20.0, dt_s: float = 1.0 / 400.0

@@ -43,7 +43,7 @@ shell's job.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -139,8 +139,9 @@ class LidarParams(_LidarParamsFields):
             bool(self.random_phase),
         )
 
+    # so that _replace validates too; mypy's synthesized NamedTuple._make admits no override
     @classmethod
-    def _make(cls, iterable: Any) -> LidarParams:  # so that _replace validates too
+    def _make(cls, iterable: Iterable[Any]) -> LidarParams:  # type: ignore[override]
         return cls(*iterable)
 
     @property

@@ -208,7 +208,7 @@ class PropulsionParams(_PropulsionParamsFields):
     @classmethod
     def from_collective(cls, theta_75_rad: float, **kwargs: object) -> PropulsionParams:
         """Parameters whose k_T is the static BET thrust of collective θ₀.₇₅ (rad)."""
-        base = cls(**kwargs)  # type: ignore[arg-type]
+        base = cls(**kwargs)
         theta = _validate.positive("theta_75_rad", theta_75_rad)
         b = 0.5 * base.solidity * base.lift_slope_per_rad
         x = 0.5 * (-b / (2.0 * math.sqrt(2.0)) + math.sqrt(b * b / 8.0 + 4.0 * b * theta / 3.0))
@@ -492,7 +492,8 @@ class TablePropulsionModel(_BatchWrench):
         inputs, loads, meta = _tab.read_rows(path)
         base = PropulsionParams() if base is None else base
         ax, grid, report = _tab.grid_rows(inputs, loads, axes, base.thrust_expo)
-        spin = _validate.finite("spin_upper", meta.get("spin_upper", 1.0)
+        # the header's value is text: finite() parses it and rejects non-numbers
+        spin = _validate.finite("spin_upper", meta.get("spin_upper", 1.0)  # type: ignore[arg-type]
                                 if spin_upper is None else spin_upper)
         p = base._replace(
             kind=1, table_spin_upper=spin, table_upper_cmd_us=ax[0], table_lower_cmd_us=ax[1],

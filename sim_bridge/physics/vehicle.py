@@ -26,7 +26,7 @@ convenience holder of state and per-trajectory random generators for Python call
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -111,6 +111,17 @@ SUPPORTED_FRAMES = ("octaquad_x",)
 """Airframes the rotor layout supports (ArduPilot FRAME_CLASS 4 OctaQuad, FRAME_TYPE 1 X)."""
 
 
+_P = TypeVar("_P")
+
+
+def _sub_params(value: _P | None, kind: type[_P]) -> _P:
+    """``value``, or ``kind()`` (its defaults) when None; anything not a ``kind`` raises."""
+    v = kind() if value is None else value
+    if not isinstance(v, kind):
+        raise _validate.ParameterError(f"expected {kind.__name__}, got {type(v).__name__}")
+    return v
+
+
 class _SimFields(NamedTuple):
     rigid: RigidBodyParams
     drag: DragParams
@@ -154,26 +165,20 @@ class SimParams(_SimFields):
         if frame not in SUPPORTED_FRAMES:
             raise _validate.ParameterError(
                 f"unknown frame {frame!r}; supported: {', '.join(SUPPORTED_FRAMES)}")
-        values = (
-            (rigid, RigidBodyParams), (drag, DragParams), (propulsion, PropulsionParams),
-            (llfc, LLFCParams), (cable, CableParams), (geometry_, DroneGeometry),
-            (ground, GroundParams),
-        )
-        checked = []
-        for value, kind in values:
-            v = kind() if value is None else value
-            if not isinstance(v, kind):
-                raise _validate.ParameterError(
-                    f"expected {kind.__name__}, got {type(v).__name__}")
-            checked.append(v)
+        rb = _sub_params(rigid, RigidBodyParams)
+        dr = _sub_params(drag, DragParams)
+        prop = _sub_params(propulsion, PropulsionParams)
+        ll = _sub_params(llfc, LLFCParams)
+        cab = _sub_params(cable, CableParams)
+        geo = _sub_params(geometry_, DroneGeometry)
+        gr = _sub_params(ground, GroundParams)
         if learned_hover:
             # MOT_THST_HOVER as ArduPilot's MOT_HOVER_LEARN converges to it: the throttle
             # that makes the mixer output the plant's still-air hover command.
-            rb, prop, ll = checked[0], checked[2], checked[3]
             _, _, pwm_h = hover_omega(prop, rb.mass_kg * rb.gravity_m_s2)
-            checked[3] = ll._replace(mot_thst_hover=hover_throttle_from_pwm(ll, pwm_h))
+            ll = ll._replace(mot_thst_hover=hover_throttle_from_pwm(ll, pwm_h))
         return super().__new__(
-            cls, *checked, _validate.time_step("dt_s", dt_s),
+            cls, rb, dr, prop, ll, cab, geo, gr, _validate.time_step("dt_s", dt_s),
             geometry.PAIR_POS_FRD_M, geometry.UPPER_MOTOR, geometry.LOWER_MOTOR,
             geometry.MOTOR_SPIN[geometry.UPPER_MOTOR].copy(),
         )
