@@ -21,11 +21,24 @@ import structlog
 __all__ = ["SystemdNotifier"]
 
 
+_VARIABLES = ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")
+
+
 class SystemdNotifier:
-    """Sends sd_notify states to ``NOTIFY_SOCKET`` (no-op when unset)."""
+    """Sends sd_notify states to ``NOTIFY_SOCKET`` (no-op when unset).
+
+    Built from ``os.environ`` (the default) it removes the three variables from the
+    environment, as ``sd_notify(unset_environment=1)`` does, so that no child process (the
+    demo's simulator, a test's second service) talks to this unit's systemd.
+    ``WATCHDOG_PID`` naming another process disables the watchdog pings for this one.
+    """
 
     def __init__(self, environ: Mapping[str, str] | None = None) -> None:
-        env = os.environ if environ is None else environ
+        if environ is None:
+            env: Mapping[str, str] = {k: os.environ.pop(k) for k in _VARIABLES
+                                      if k in os.environ}
+        else:
+            env = environ
         addr = env.get("NOTIFY_SOCKET", "")
         self.address: str | None = None
         if addr.startswith("@"):
@@ -33,8 +46,9 @@ class SystemdNotifier:
         elif addr.startswith("/"):
             self.address = addr
         usec = env.get("WATCHDOG_USEC", "")
+        pid = env.get("WATCHDOG_PID", "")
         self.watchdog_s: float | None = None
-        if usec.isdigit() and int(usec) > 0:
+        if usec.isdigit() and int(usec) > 0 and (not pid or pid == str(os.getpid())):
             self.watchdog_s = int(usec) / 1e6
         self.sent = 0
         self.errors = 0

@@ -282,6 +282,8 @@ class CompanionService(LandingFlow, ServiceViews):
         n.notify("READY=1")
         self._decide("systemd.ready", watchdog_s=n.watchdog_s,
                      text="told systemd the service is ready")
+        if n.watchdog_s is None:
+            return                              # no WatchdogSec= for this process
         while True:
             if self._loop_alive():
                 n.notify("WATCHDOG=1")

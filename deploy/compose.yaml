@@ -70,7 +70,8 @@ services:
               "--mqtt-username", "lidar", "--vehicle", "sim", "--wind-kmh", "${SIM_WIND_KMH:-10}", "--sigma-kmh", "3.6",
               "--log-json"]
     environment:
-      LINELANDER_SIM_MQTT_PASSWORD: ${MQTT_LIDAR_PASSWORD:?set MQTT_LIDAR_PASSWORD in deploy/.env}
+      # empty when unset (the field profile needs none): the sim then refuses to start
+      LINELANDER_SIM_MQTT_PASSWORD: ${MQTT_LIDAR_PASSWORD:-}
     extra_hosts: ["host.docker.internal:host-gateway"]
     ports: ["5762:5762"]          # a second client (MAVProxy, QGC over TCP) on 5762
     depends_on:

@@ -213,7 +213,8 @@ def settings_from_args(args: argparse.Namespace, *, epoch_unix_s: float | None =
         _address(u) for u in (args.udp_out or ["127.0.0.1:14550"])]
     tcp = [_address(t) for t in (args.tcp or ["127.0.0.1:5760"])]
     mqtt = None if args.mqtt.lower() == "none" else _address(args.mqtt, 1883)
-    password = (os.environ if environ is None else environ).get(MQTT_PASSWORD_ENV)
+    password = (os.environ if environ is None else environ).get(MQTT_PASSWORD_ENV) or None
+    # (an empty value counts as unset: compose passes "" for an undefined variable)
     if password is not None and not args.mqtt_username:
         raise ConfigError(f"{MQTT_PASSWORD_ENV} is set but --mqtt-username is not")
     if args.mqtt_username and password is None:

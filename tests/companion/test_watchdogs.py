@@ -109,8 +109,10 @@ async def test_mqtt_disconnect_aborts(tmp_path: Path, private_broker: PrivateBro
 
 
 async def test_telemetry_stale_aborts(tmp_path: Path, broker: int) -> None:
-    """ATTITUDE/LOCAL_POSITION_NED stop while heartbeats continue: abort and handback."""
-    async with flying(tmp_path) as (fcu, svc):
+    """ATTITUDE/LOCAL_POSITION_NED stop while heartbeats continue: abort and handback
+    (at the production limit, 0.2 s; the other tests run with 0.5 s)."""
+    async with flying(tmp_path, watchdogs={"overrun_abort_count": 1000,
+                                           "telemetry_stale_s": 0.2}) as (fcu, svc):
         await landing(svc)
         fcu.send_telemetry = False
         res = await finished(svc)

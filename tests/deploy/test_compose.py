@@ -142,3 +142,13 @@ def test_no_secret_reaches_the_image() -> None:
     assert "**" in ignore
     assert "deploy/**/*.passwd" in ignore
     assert "!deploy/.env" not in ignore
+
+
+def test_field_profile_needs_no_bench_secret() -> None:
+    """Compose interpolates every service before it picks a profile: a field .env without
+    the bench-only simulator password must still interpolate (the bench sim gets "" and
+    refuses to start, loudly)."""
+    doc = yaml.safe_load(COMPOSE.read_text())
+    field_env = {k: v for k, v in env_example().items() if k != "MQTT_LIDAR_PASSWORD"}
+    out = interpolate(doc, field_env)
+    assert out["services"]["sim"]["environment"]["LINELANDER_SIM_MQTT_PASSWORD"] == ""

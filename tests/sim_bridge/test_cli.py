@@ -84,8 +84,10 @@ def test_mqtt_credentials_come_from_the_environment() -> None:
     assert (s.mqtt_username, s.mqtt_password) == ("lidar", "s3cret")
     assert "s3cret" not in repr(s)
     assert settings_from_args(parse(), epoch_unix_s=0.0, environ={}).mqtt_username is None
-    with pytest.raises(ConfigError, match="LINELANDER_SIM_MQTT_PASSWORD"):
-        settings_from_args(parse("--mqtt-username", "lidar"), epoch_unix_s=0.0, environ={})
+    for env in ({}, {"LINELANDER_SIM_MQTT_PASSWORD": ""}):       # empty = unset
+        with pytest.raises(ConfigError, match="LINELANDER_SIM_MQTT_PASSWORD"):
+            settings_from_args(parse("--mqtt-username", "lidar"), epoch_unix_s=0.0,
+                               environ=env)
     with pytest.raises(ConfigError, match="--mqtt-username"):
         settings_from_args(parse(), epoch_unix_s=0.0,
                            environ={"LINELANDER_SIM_MQTT_PASSWORD": "s3cret"})
