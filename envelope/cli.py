@@ -163,8 +163,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         for st in studies:
             print(st.to_yaml())
         return 0
-    from envelope.results import write_result
-    from envelope.runner import RunOptions, run_study
+    from envelope.errors import CheckpointError
+    from envelope.results import load_result, write_result
+    from envelope.runner import RunOptions, discard_checkpoint, run_study
 
     total_wall = 0.0
     for st in studies:
@@ -173,8 +174,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         opts = RunOptions(chunk_size=args.chunk_size, workers=args.workers,
                           scheduler=args.scheduler, threads=args.threads,
                           progress=not args.no_progress, checkpoint=ckpt, resume=args.resume)
+        if args.resume and multi and _finished(path, st, load_result):
+            print(f"{st.name}: already finished in {path} (same study, same code): kept")
+            continue
         try:
             ds, stats = run_study(st, opts, log=print)
+        except CheckpointError as exc:
+            _err(str(exc))
+            return 2
         except ExecutionError as exc:
             _err(f"{exc}; finished trajectories kept in {ckpt} (rerun with --resume)")
             return 3
@@ -182,6 +189,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             _err(f"interrupted; finished trajectories kept in {ckpt} (rerun with --resume)")
             return 130
         write_result(ds, path)
+        discard_checkpoint(opts)                 # only now: the result is on disk
         total_wall += stats.wall_s
         line = (f"{st.name}: {stats.trajectories} trajectories, {stats.physics_steps:,} "
                 f"steps in {stats.wall_s:.1f} s ({stats.trajectories_per_s:,.0f} traj/s, "
@@ -198,6 +206,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if multi:
         print(f"total wall time {total_wall:.1f} s")
     return 0
+
+
+def _finished(path: Path, study: Any, load: Any) -> bool:
+    """``path`` holds this study's result, made by this code (what --resume may skip)."""
+    from envelope.errors import ResultError
+    from envelope.results import code_sha256
+
+    if not path.is_file():
+        return False
+    try:
+        ds = load(path)
+    except ResultError:
+        return False
+    return bool(ds.attrs.get("config_sha256") == study.config_hash()
+                and ds.attrs.get("code_sha256") == code_sha256())
 
 
 def _print_summary(ds: Any, as_json: bool = False) -> None:
@@ -218,16 +241,21 @@ def _print_summary(ds: Any, as_json: bool = False) -> None:
         table.add_column(k, justify="right")
     shown = rows
     if "kp" in keys:
-        shown = sorted(rows, key=lambda r: (-round(r["zone_area_m2"], 9),
-                                            math.inf if math.isnan(r["zone_align_time_s"])
-                                            else r["zone_align_time_s"]))[:20]
+        from envelope.results import best_gains
+
+        kps, kds = ds["kp"].values, ds["kd"].values
+        rank = {(round(float(kps[i]), 9), round(float(kds[j]), 9)): n
+                for n, (i, j) in enumerate(best_gains(ds))}
+        shown = sorted(rows, key=lambda r: rank.get((round(r["kp"], 9), round(r["kd"], 9)),
+                                                    math.inf))[:20]
     for r in shown:
         table.add_row(*(f"{r[k]:g}" if isinstance(r[k], float) else str(r[k]) for k in keys),
                       str(r["trials"]), f"{r['mean_success']:.1%}", f"{r['zone_area_m2']:.2f}",
                       f"{r['zone_align_time_s']:.2f}")
     Console().print(table)
     if "kp" in keys and len(rows) > len(shown):
-        print(f"(best {len(shown)} of {len(rows)} gain pairs by zone area)")
+        print(f"(best {len(shown)} of {len(rows)} gain pairs: largest 100 % zone, ties "
+              "within one grid cell to the fastest alignment)")
 
 
 def _cmd_summarize(args: argparse.Namespace) -> int:

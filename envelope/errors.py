@@ -8,6 +8,8 @@ Exception hierarchy::
     │                              study is loaded, before any trajectory runs
     ├── ResultError(ValueError)    a result file cannot be read or lacks what a command needs
     └── ExecutionError(RuntimeError)  the executor failed (scheduler unreachable, a worker died)
+        └── CheckpointError        an interrupted run's checkpoint cannot be used (another
+                                   study or code, unreadable) or would be overwritten
 
 Inside the batched engine failures are data, never exceptions: a trajectory that diverges,
 aborts or times out gets an outcome code (:class:`envelope.engine.Outcome`), so one bad
@@ -31,3 +33,7 @@ class ResultError(EnvelopeError, ValueError):
 
 class ExecutionError(EnvelopeError, RuntimeError):
     """Running the study failed outside the simulated trajectories (scheduler, workers)."""
+
+
+class CheckpointError(ExecutionError):
+    """A checkpoint cannot be resumed (other study or code, unreadable) or is in the way."""

@@ -106,7 +106,7 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _git_commit() -> str:
+def git_commit() -> str:
     root = Path(__file__).resolve().parents[1]
     try:
         res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
@@ -135,7 +135,8 @@ def code_sha256() -> str:
 
 
 def build_dataset(study: Study, per_trial: dict[str, np.ndarray], traces: dict[str, Any],
-                  *, physics_steps: int, adaptive: dict[str, int] | None = None) -> Any:
+                  *, physics_steps: int, adaptive: dict[str, int] | None = None,
+                  provenance: dict[str, str] | None = None) -> Any:
     """Assemble the result Dataset.
 
     Args:
@@ -145,8 +146,12 @@ def build_dataset(study: Study, per_trial: dict[str, np.ndarray], traces: dict[s
             "trial": int}`` (``n_maps`` = cells / (Nz Ny)), or empty.
         physics_steps: total physics steps simulated (deterministic).
         adaptive: ``{"run": n, "fixed": n}`` trajectories with adaptive trials, or None.
+        provenance: ``{"git_commit", "code_sha256"}`` of the code that ran (the runner
+            takes them when the run starts); default: the tree as it is now.
     """
     import xarray as xr
+
+    prov = provenance or {"git_commit": git_commit(), "code_sha256": code_sha256()}
 
     from companion.control.phases import ABORT_REASONS
     from companion.control.success import SuccessCheck
@@ -278,7 +283,8 @@ def build_dataset(study: Study, per_trial: dict[str, np.ndarray], traces: dict[s
         "seed_scheme": "trajectory (iz, iy, trial): wind SeedSequence(seed, spawn_key=(iz, "
                        "iy, trial, 0)), LiDAR (..., 1); numpy PCG64",
         "physics_steps": int(physics_steps),
-        "project": "linelander", "git_commit": _git_commit(), "code_sha256": code_sha256(),
+        "project": "linelander", "git_commit": prov["git_commit"],
+        "code_sha256": prov["code_sha256"],
         "versions": json.dumps(_versions(), sort_keys=True),
         "success_definition": (
             "landing: first contact with the cable in the legs zone and every tolerance "
@@ -397,11 +403,22 @@ def rescore(ds: Any, tolerances: dict[str, float]) -> Any:
 
 
 def best_gains(ds: Any) -> list[tuple[int, int]]:
-    """(kp index, kd index) of every gain pair, best first: largest 100 % zone, then the
-    shortest mean alignment time inside it (first strategy and wind)."""
+    """(kp index, kd index) of every gain pair, best first (first strategy and wind).
+
+    Best = the largest 100 % zone, where areas within one grid cell of the largest count
+    as equal (with ≤ 10 trials a cell leaves the zone on one unlucky trial: a one-cell
+    lead is noise), ties broken by the shortest mean alignment time inside the zone; the
+    pairs below that band follow by area, then time.
+    """
     area = ds["zone_area_m2"].isel(strategy=0, wind=0).values
     at = np.nan_to_num(ds["zone_align_time_s"].isel(strategy=0, wind=0).values, nan=np.inf)
-    order = np.lexsort((at.ravel(), -np.round(area.ravel(), 9)))
+    cell = 0.0
+    if "y0" in ds.coords and "z0" in ds.coords and ds.sizes["y0"] > 1 and ds.sizes["z0"] > 1:
+        cell = (float(np.diff(ds["y0"].values).min())
+                * float(np.diff(ds["z0"].values).min()))
+    a = np.round(area.ravel(), 9)
+    top = a >= a.max() - cell - 1e-9
+    order = np.lexsort((at.ravel(), np.where(top, -np.inf, -a)))
     pairs = []
     for k in order:
         kp, kd = np.unravel_index(int(k), area.shape)  # area is (kp, kd)

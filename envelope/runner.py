@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import resource
 import time
+import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass, field
@@ -30,8 +32,16 @@ from typing import Any
 import numpy as np
 
 from envelope.engine import ChunkResult, ChunkTask, Outcome, run_chunk
-from envelope.errors import ExecutionError
-from envelope.results import TRIAL_FIELDS, TRIAL_VECTORS, build_dataset, wilson_interval
+from envelope.errors import CheckpointError, ExecutionError
+from envelope.results import (
+    FORMAT_VERSION,
+    TRIAL_FIELDS,
+    TRIAL_VECTORS,
+    build_dataset,
+    code_sha256,
+    git_commit,
+    wilson_interval,
+)
 from envelope.study import Study
 
 __all__ = ["RunOptions", "RunStats", "plan_chunks", "run_study"]
@@ -294,11 +304,18 @@ def _undecided(study: Study, succ: np.ndarray, ran: np.ndarray) -> np.ndarray:
 
 
 class _Checkpoint:
-    """Finished trajectories of an interrupted run (npz, written atomically)."""
+    """Finished trajectories of an interrupted run (npz, written atomically), valid only for
+    the same study, the same code (``code_sha256``) and the same result format."""
 
-    def __init__(self, path: Path | None, study: Study, every_s: float) -> None:
-        self.path, self.study, self.every_s = path, study, every_s
+    def __init__(self, path: Path | None, study: Study, every_s: float, code: str) -> None:
+        self.path, self.study, self.every_s, self.code = path, study, every_s, code
         self._last = time.monotonic()
+        self._fields = ",".join(f"{k}:{v}" for k, v in sorted(
+            {**{k: np.dtype(d).str for k, d in TRIAL_FIELDS.items()},
+             **{k: f"f4x{w}" for k, w in TRIAL_VECTORS.items()}}.items()))
+
+    def exists(self) -> bool:
+        return self.path is not None and self.path.is_file()
 
     def load(self, per_trial: dict[str, np.ndarray], done: np.ndarray, steps: np.ndarray,
              traces: dict[int, np.ndarray]) -> np.ndarray | None:
@@ -306,9 +323,18 @@ class _Checkpoint:
         if self.path is None or not self.path.is_file():
             return None
         try:
-            with np.load(self.path, allow_pickle=False) as z:
+            # our own handle: np.load leaks the one it opens when the zip is broken
+            with self.path.open("rb") as fh, np.load(fh, allow_pickle=False) as z:
                 if str(z["config_sha256"]) != self.study.config_hash():
-                    raise ExecutionError(f"{self.path}: checkpoint of another study")
+                    raise CheckpointError(f"{self.path}: checkpoint of another study; delete "
+                                          "it to start this one over")
+                if (str(z["code_sha256"]) != self.code
+                        or int(z["format_version"]) != FORMAT_VERSION
+                        or str(z["fields"]) != self._fields):
+                    raise CheckpointError(
+                        f"{self.path}: checkpoint written by other code (code_sha256 "
+                        f"{str(z['code_sha256'])[:12]}, now {self.code[:12]}): its "
+                        "trajectories would not match this code's; delete it to start over")
                 for name, arr in per_trial.items():
                     arr[...] = z[f"trial_{name}"]
                 done[...] = z["done"]
@@ -316,8 +342,9 @@ class _Checkpoint:
                 for c, y in zip(z["trace_cells"], z["trace_y_m"], strict=True):
                     traces[int(c)] = y
                 return np.asarray(z["trace_t_s"])
-        except (OSError, KeyError, ValueError) as exc:
-            raise ExecutionError(f"{self.path}: unreadable checkpoint: {exc}") from exc
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise CheckpointError(f"{self.path}: unreadable checkpoint ({exc}); delete it "
+                                  "to start over") from exc
 
     def save(self, per_trial: dict[str, np.ndarray], done: np.ndarray, steps: np.ndarray,
              traces: dict[int, np.ndarray], trace_t: np.ndarray, *, force: bool = False
@@ -332,15 +359,14 @@ class _Checkpoint:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # mypy matches the **dict against savez's allow_pickle: bool too (the keys never
         # collide: all start "trial_")
-        np.savez(tmp, config_sha256=self.study.config_hash(), done=done, steps=steps,
+        np.savez(tmp, config_sha256=self.study.config_hash(), code_sha256=self.code,
+                 format_version=FORMAT_VERSION, fields=self._fields, done=done, steps=steps,
                  trace_cells=cells, trace_y_m=ys, trace_t_s=trace_t,
                  **{f"trial_{k}": v for k, v in per_trial.items()})  # type: ignore[arg-type]
+        with tmp.open("rb+") as f:
+            os.fsync(f.fileno())                  # on disk before it replaces the old one
         tmp.replace(self.path)
         self._last = time.monotonic()
-
-    def remove(self) -> None:
-        if self.path is not None:
-            self.path.unlink(missing_ok=True)
 
 
 def run_study(study: Study, options: RunOptions | None = None,
@@ -348,9 +374,14 @@ def run_study(study: Study, options: RunOptions | None = None,
     """Run ``study``; returns (result Dataset, stats).
 
     With ``options.checkpoint`` an interruption (Ctrl-C, a failed cluster) leaves the
-    finished trajectories on disk, and ``options.resume`` continues from them.
+    finished trajectories on disk, and ``options.resume`` continues from them. The
+    checkpoint stays until the caller has written the result (then
+    :func:`discard_checkpoint`); without ``resume`` an existing one is refused
+    (:class:`CheckpointError`), never silently overwritten.
     """
     opt = options or RunOptions()
+    # provenance of the code that runs, taken now (not when the file is written)
+    provenance = {"git_commit": git_commit(), "code_sha256": code_sha256()}
     stats = RunStats(opt.executor, fixed_trajectories=study.n_trajectories)
     n_cells = study.n_cells
     per_trial = {name: np.full((n_cells, study.trials),
@@ -364,13 +395,20 @@ def run_study(study: Study, options: RunOptions | None = None,
     steps = np.zeros((n_cells, study.trials), dtype=np.int64)
     refs = reference_cells(study)
     trace_rows: dict[int, np.ndarray] = {}
-    ckpt = _Checkpoint(opt.checkpoint, study, opt.checkpoint_every_s)
+    ckpt = _Checkpoint(opt.checkpoint, study, opt.checkpoint_every_s,
+                       provenance["code_sha256"])
     trace_t = np.zeros(0)
+    resumed_steps = 0
+    if ckpt.exists() and not opt.resume:
+        raise CheckpointError(f"{opt.checkpoint} holds the finished trajectories of an "
+                              "interrupted run: --resume continues it; delete the file to "
+                              "start over")
     if opt.resume:
         loaded = ckpt.load(per_trial, done, steps, trace_rows)
         if loaded is not None:
             trace_t = loaded
             stats.extra["resumed"] = int(done.sum())
+            resumed_steps = int(steps.sum())
             if log is not None:
                 log(f"resuming: {int(done.sum())} trajectories from {opt.checkpoint}")
     ran = np.zeros(n_cells, dtype=np.int64)
@@ -423,7 +461,7 @@ def run_study(study: Study, options: RunOptions | None = None,
             ckpt.save(per_trial, done, steps, trace_rows, trace_t, force=True)
             raise
     stats.wall_s = time.perf_counter() - t0
-    stats.physics_steps = int(steps.sum())
+    stats.physics_steps = int(steps.sum()) - resumed_steps      # this run's work only
     stats.extra["total_run"] = int(done.sum())
     stats.peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     traces: dict[str, Any] = {}
@@ -432,11 +470,16 @@ def run_study(study: Study, options: RunOptions | None = None,
         iz, iy = st.shape[-2] // 2, st.shape[-1] - 1
         traces = {"time_s": trace_t, "y_m": np.stack([trace_rows[int(c)] for c in refs]),
                   "y0": st.grid.y0_m[iy], "z0": st.grid.z0_m[iz], "trial": 0}
-    ds = build_dataset(study, per_trial, traces, physics_steps=stats.physics_steps,
+    ds = build_dataset(study, per_trial, traces, physics_steps=int(steps.sum()),
                        adaptive={"run": int(done.sum()), "fixed": stats.fixed_trajectories}
-                       if adaptive else None)
-    ckpt.remove()
+                       if adaptive else None, provenance=provenance)
     return ds, stats
+
+
+def discard_checkpoint(options: RunOptions) -> None:
+    """Remove the run's checkpoint (call once its result file is safely written)."""
+    if options.checkpoint is not None:
+        options.checkpoint.unlink(missing_ok=True)
 
 
 def iter_presets_runs(studies: Iterable[Study], options: RunOptions

@@ -77,3 +77,14 @@ def test_run_summarize_plot_export(tmp_path, capsys):
     assert main(["envelope", "export-map", str(syn), "-o", str(tmp_path / "m.json")]) == 0
     assert main(["envelope", "export-gate", str(tmp_path / "none.nc")]) == 2
     assert Path(tmp_path / "m.json").is_file()
+
+
+def test_resume_keeps_a_study_finished_by_this_code(tiny_result):
+    """`run --resume` of a multi-study preset skips a study whose file holds the same
+    study made by the same code, and reruns it otherwise."""
+    from envelope.cli import _finished
+    from envelope.results import load_result
+
+    assert _finished(tiny_result, tiny_study(), load_result)
+    assert not _finished(tiny_result, tiny_study(seed=8), load_result)
+    assert not _finished(tiny_result.with_name("missing.nc"), tiny_study(), load_result)

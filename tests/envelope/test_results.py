@@ -110,3 +110,21 @@ def test_rescoring_with_looser_tolerances_only_adds_successes(tiny_result):
     contact = ds["trial_contact"].sel(quantity="legs_zone").values == 1.0
     assert (loose["trial_outcome"].values[contact] == 0).all()
     assert study_of(loose).tolerances.speed_m_s == 5.0
+
+
+def test_best_gains_ties_within_one_cell_go_to_the_fastest():
+    """A pair whose zone is one grid cell larger (noise at 10 trials) does not beat a much
+    faster pair; a pair two cells behind does not join the tie."""
+    import xarray as xr
+
+    from envelope.results import best_gains
+
+    y0, z0 = np.round(np.arange(-0.2, 0.21, 0.1), 2), np.array([1.5, 1.6])   # cell 0.01 m²
+    area = np.array([[0.10, 0.09], [0.08, 0.05]])                            # (kp, kd)
+    time_s = np.array([[2.7, 1.7], [1.0, 0.5]])
+    ds = xr.Dataset(
+        {"zone_area_m2": (("strategy", "wind", "kp", "kd"), area[None, None]),
+         "zone_align_time_s": (("strategy", "wind", "kp", "kd"), time_s[None, None])},
+        coords={"y0": y0, "z0": z0, "kp": [1.0, 2.0], "kd": [0.1, 0.2],
+                "strategy": ["TSLS"], "wind": [10.0]})
+    assert best_gains(ds) == [(0, 1), (0, 0), (1, 0), (1, 1)]

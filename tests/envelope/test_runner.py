@@ -100,9 +100,8 @@ def test_zone_rule_keeps_the_zones_of_the_full_run():
                                   full["trial_outcome"].values[ran])
 
 
-def test_an_interrupted_run_resumes_to_the_same_file(tmp_path, tiny_result, monkeypatch):
-    """Ctrl-C after two chunks leaves a checkpoint; --resume runs only the rest and writes
-    the file an uninterrupted run writes."""
+def _interrupt_after(monkeypatch, n_chunks: int):
+    """Make the (n_chunks + 1)-th chunk raise KeyboardInterrupt (Ctrl-C mid-run)."""
     import envelope.runner as runner
 
     real = runner.run_chunk
@@ -110,22 +109,77 @@ def test_an_interrupted_run_resumes_to_the_same_file(tmp_path, tiny_result, monk
 
     def flaky(task, **kw):
         calls["n"] += 1
-        if calls["n"] == 3:
+        if calls["n"] == n_chunks + 1:
             raise KeyboardInterrupt
         return real(task, **kw)
 
+    monkeypatch.setattr(runner, "run_chunk", flaky)
+    return lambda: monkeypatch.setattr(runner, "run_chunk", real)
+
+
+def test_an_interrupted_run_resumes_to_the_same_file(tmp_path, tiny_result, monkeypatch):
+    """Ctrl-C after two chunks leaves a checkpoint; a plain rerun refuses to overwrite it;
+    --resume runs only the rest and writes the file an uninterrupted run writes; the
+    checkpoint stays until the result is written."""
+    from envelope.errors import CheckpointError
+    from envelope.runner import discard_checkpoint
+
     ckpt = tmp_path / "tiny.nc.partial.npz"
     opts = RunOptions(progress=False, chunk_size=3, checkpoint=ckpt, resume=True)
-    monkeypatch.setattr(runner, "run_chunk", flaky)
+    restore = _interrupt_after(monkeypatch, 2)
     with pytest.raises(KeyboardInterrupt):
         run_study(tiny_study(), opts)
     assert ckpt.is_file()
-    monkeypatch.setattr(runner, "run_chunk", real)
+    restore()
+    with pytest.raises(CheckpointError, match="--resume"):
+        run_study(tiny_study(), RunOptions(progress=False, checkpoint=ckpt))
     ds, stats = run_study(tiny_study(), opts)
     assert stats.extra["resumed"] == 6
     assert stats.trajectories == 6
-    assert not ckpt.exists()
+    assert ckpt.is_file()                                   # not before the file is safe
     assert write_result(ds, tmp_path / "r.nc").read_bytes() == tiny_result.read_bytes()
+    discard_checkpoint(opts)
+    assert not ckpt.exists()
+
+
+def test_an_interrupted_adaptive_run_resumes_to_the_same_file(tmp_path, monkeypatch):
+    """Interrupted in its adaptive rounds, the resumed run takes the same decisions and
+    writes the file of an uninterrupted run."""
+    st = tiny_study(strategies=["DLS"], trials=4, grid={"y0_m": [-1.2, 0.0, 1.2],
+                                                       "z0_m": [1.5]},
+                    adaptive={"enabled": True, "initial_trials": 2, "batch_trials": 1,
+                              "threshold": 0.9})
+    ref = _run(tmp_path, "ref.nc", study=st, chunk_size=2).read_bytes()
+    ckpt = tmp_path / "a.nc.partial.npz"
+    opts = RunOptions(progress=False, chunk_size=2, checkpoint=ckpt, resume=True)
+    restore = _interrupt_after(monkeypatch, 4)                # inside round 2
+    with pytest.raises(KeyboardInterrupt):
+        run_study(st, opts)
+    restore()
+    ds, stats = run_study(st, opts)
+    assert stats.extra["resumed"] > 0
+    assert write_result(ds, tmp_path / "a.nc").read_bytes() == ref
+
+
+def test_a_checkpoint_of_other_code_or_a_broken_one_is_refused(tmp_path, monkeypatch):
+    """A checkpoint written by other code (another code_sha256) or truncated is refused
+    with a clear error, not mixed into the result."""
+    import envelope.runner as runner
+    from envelope.errors import CheckpointError
+
+    ckpt = tmp_path / "t.nc.partial.npz"
+    opts = RunOptions(progress=False, chunk_size=3, checkpoint=ckpt, resume=True)
+    restore = _interrupt_after(monkeypatch, 1)
+    monkeypatch.setattr(runner, "code_sha256", lambda: "0" * 64)   # "yesterday's code"
+    with pytest.raises(KeyboardInterrupt):
+        run_study(tiny_study(), opts)
+    restore()
+    monkeypatch.undo()
+    with pytest.raises(CheckpointError, match="other code"):
+        run_study(tiny_study(), opts)
+    ckpt.write_bytes(ckpt.read_bytes()[:100])
+    with pytest.raises(CheckpointError, match="unreadable"):
+        run_study(tiny_study(), opts)
 
 
 @pytest.mark.slow
