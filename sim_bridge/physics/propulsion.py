@@ -284,10 +284,10 @@ def motor_step_decay_t(P, omega_rad_s, pwm_us, decay, inv_dt_s):
 def rotor_thrust_warm_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s, vi_prev_m_s):
     """Isolated-rotor BET + Glauert thrust (N) and induced velocity (m/s).
 
-    ``vi_prev_m_s``: the induced velocity this rotor had at the previous step (finite,
-    >= 0), from which ``N_INFLOW_WARM_ITER`` Newton steps converge (the inflow moves little
-    in one 2.5 ms step); NaN for a cold start, ``P.n_inflow_iter`` steps from the right of
-    the root. Same residual, same root either way.
+    ``vi_prev_m_s``: the induced velocity this rotor had at the previous step, from which
+    ``N_INFLOW_WARM_ITER`` Newton steps converge (the inflow moves little in one 2.5 ms
+    step); NaN (or a value outside the normal working state) for a cold start,
+    ``P.n_inflow_iter`` steps from the right of the root. Same residual, same root.
     """
     R = P.rotor_radius_m
     rho_a = P.air_density_kg_m3 * math.pi * R * R
@@ -297,7 +297,10 @@ def rotor_thrust_warm_t(P, omega_rad_s, v_perp_m_s, v_climb_m_s, vi_prev_m_s):
     t0 = K * P.theta_75_rad * (om_r * om_r / 3.0 + 0.5 * vpe * vpe)  # thrust at V_c + v_i = 0
     slope = 0.5 * K * om_r  # −dT/d(V_c + v_i)
     t_max = t0 - slope * v_climb_m_s  # thrust at v_i = 0
-    if vi_prev_m_s >= 0.0:                                 # False for NaN: cold start
+    # Warm only from a previous root in the normal working state (v_i > 0, finite, and
+    # V_c + v_i > 0 where the residual is convex and increasing, so one Newton step stays
+    # on the largest root); NaN, a stopped rotor or anything else: cold start.
+    if 0.0 < vi_prev_m_s < math.inf and v_climb_m_s + vi_prev_m_s > 0.0:
         vi = vi_prev_m_s
         n_iter = N_INFLOW_WARM_ITER
     else:

@@ -67,27 +67,35 @@ def test_batch_of_n_equals_n_batches_of_one():
         np.testing.assert_allclose(one.state.llfc[0], batch.state.llfc[i], rtol=0, atol=1e-9)
 
 
-def test_warm_started_inflow_flies_the_cold_solvers_trajectory():
-    """The rotor inflow warm-started from the last step (one Newton step) flies a hard
-    manoeuvre in gusty wind the way a fully converged cold start every step does: 2 s of
-    a 2 m/s lateral step, positions within 0.1 mm and rotor speeds within 0.01 rad/s."""
+@pytest.mark.parametrize(("start_down_m", "vel_cmd", "airborne", "mode"), [
+    (-25.0, [[0.0, 2.0, 0.0], [1.0, 0.0, -1.0]], True, LLFCMode.VELOCITY),  # sideways, climb
+    (-25.0, [[0.0, 1.0, 1.5], [0.0, 0.0, 2.5]], True, LLFCMode.VELOCITY),   # descents
+    (0.0, [[0.0, 0.0, -1.0], [0.5, 0.0, -2.0]], False, LLFCMode.VELOCITY),  # from the ground
+])
+def test_warm_started_inflow_flies_the_cold_solvers_trajectory(start_down_m, vel_cmd,
+                                                               airborne, mode):
+    """The rotor inflow warm-started from the last step (one Newton step) flies what a
+    fully converged cold start every step flies, in gusty wind, for 2 s: sideways and
+    climbing, descending (the branch where V_c + v_i can approach 0), and spinning up from
+    rest on the ground; positions within 0.1 mm, rotor speeds within 0.01 rad/s."""
     wind = WindParams(mean_speed_m_s=20 / 3.6, sigma_m_s=2.0)
     sims = [Simulator(n=2, wind=wind, seed=5) for _ in range(2)]
     for sim in sims:
-        sim.reset(np.array([[0.0, 0.0, -25.0], [0.0, 0.0, -25.0]]), 0.0)
-        sim.set_inputs(mode=LLFCMode.VELOCITY,
-                       vel_cmd_ned_m_s=np.array([[0.0, 2.0, 0.0], [1.0, 0.0, -1.0]]))
+        sim.reset(np.array([[0.0, 0.0, start_down_m], [0.0, 3.0, start_down_m]]), 0.0,
+                  airborne=airborne)
+        sim.set_inputs(mode=mode, vel_cmd_ned_m_s=np.array(vel_cmd))
     warm, cold = sims
     for _ in range(800):
         warm.advance(1)
         cold.state.inflow_m_s[:] = np.nan                  # forces the cold solve
         cold.advance(1)
     assert np.all(np.isfinite(warm.state.inflow_m_s))
-    assert np.all(warm.state.inflow_m_s > 0.0)
     np.testing.assert_allclose(warm.state.rb[:, 0:3], cold.state.rb[:, 0:3], atol=1e-4)
     np.testing.assert_allclose(warm.state.omega_rotor_rad_s, cold.state.omega_rotor_rad_s,
                                atol=1e-2)
-    assert warm.state.rb[0, 1] > 1.0                       # it did move (about 1.2 m)
+    start = np.array([[0.0, 0.0, start_down_m], [0.0, 3.0, start_down_m]])
+    moved = np.linalg.norm(warm.state.rb[:, 0:3] - start, axis=1)
+    assert np.all(moved > 0.5)                             # it really manoeuvred
 
 
 def test_parallel_driver_equals_serial_driver():
