@@ -291,7 +291,17 @@ class ControlSettings(_Section):
     """After LANDED: ``land`` = request LAND mode (the autopilot settles and disarms);
     ``hold`` = stay in GUIDED streaming the touchdown push until the pilot takes over."""
     handback_mode: Literal["LOITER", "BRAKE"] = "LOITER"
-    """Mode requested at the end of an abort."""
+    """Mode requested at the end of an abort. LOITER only while the pilot's throttle stick
+    is centred (fresh RC, within ``throttle_rc_deadzone_us`` of ``throttle_rc_mid_us``):
+    in LOITER the stick sets the climb rate, and a low stick (or no transmitter: ArduPilot
+    then reads 1000 µs) would descend onto the conductor, so the companion hands back in
+    BRAKE instead (holds position and height, ignores the sticks) and says why."""
+    throttle_rc_channel: int = Field(3, ge=1, le=18)
+    """RC channel of the throttle stick (ArduPilot RCMAP_THROTTLE, default 3)."""
+    throttle_rc_mid_us: int = Field(1500, ge=1100, le=1900)
+    """Mid stick (ArduPilot: the middle of RC3_MIN..RC3_MAX)."""
+    throttle_rc_deadzone_us: int = Field(100, ge=0, le=300)
+    """ArduPilot THR_DZ: inside it LOITER holds its height."""
     pilot_rc_channel: int = Field(2, ge=1, le=18)
     """RC channel of the pitch stick (ArduPilot RCMAP_PITCH, default 2)."""
     pilot_rc_trim_us: int = Field(1500, ge=800, le=2200)

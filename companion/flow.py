@@ -72,6 +72,7 @@ class Attempt:
     feed_accepted_at_start: int = 0
     feed_rejected_at_start: int = 0
     overruns_at_start: int = 0
+    handback_note: str | None = None
 
 
 @dataclass
@@ -315,10 +316,19 @@ class LandingFlow:
         self._set_outcome("heartbeat_lost")
         self._start_handback(now, "heartbeat lost")
 
-    def _handback_modes(self) -> list[int]:
+    def _handback_modes(self, now: float | None = None) -> list[int]:
+        return self._handback_plan(self._clock() if now is None else now)[0]
+
+    def _handback_plan(self, now: float) -> tuple[list[int], str | None]:
+        """Modes to request, in order, and why LOITER was passed over (None if it was not):
+        LOITER is asked for only while the pilot's throttle stick is centred."""
         first = _HANDBACK_MODES[self.settings.control.handback_mode]
+        if first == CopterMode.LOITER:
+            why = self.sensing.throttle_not_centred(now, self.store)
+            if why is not None:
+                return [CopterMode.BRAKE, CopterMode.LOITER, CopterMode.ALT_HOLD], why
         other = CopterMode.BRAKE if first == CopterMode.LOITER else CopterMode.LOITER
-        return [first, other, CopterMode.ALT_HOLD]
+        return [first, other, CopterMode.ALT_HOLD], None
 
     def _set_outcome(self, outcome: str) -> None:
         """The attempt's outcome: the first one set wins."""
@@ -329,7 +339,14 @@ class LandingFlow:
     def _start_handback(self, now: float, why: str) -> None:
         """Stop streaming; zero setpoint; request BRAKE/LOITER and watch for it."""
         self.activity = Activity.HANDING_BACK
-        self._handback = Handback(self._handback_modes(), expect_any_non_guided=True, why=why)
+        modes, not_loiter = self._handback_plan(now)
+        self._handback = Handback(modes, expect_any_non_guided=True, why=why)
+        if not_loiter is not None:
+            self._decide("handback.brake_not_loiter", reason=not_loiter,
+                         text=f"handing back in BRAKE, not LOITER: {not_loiter}; centre the "
+                              "throttle before switching mode")
+            if self._attempt is not None:
+                self._attempt.handback_note = f"BRAKE instead of LOITER: {not_loiter}"
         self._decide("handback.started", why=why, mode=mode_name(self._handback.modes[0]),
                      text=f"handing back ({why}): requesting {mode_name(self._handback.modes[0])}")
         self._send_handback_request(now)
@@ -438,7 +455,7 @@ class LandingFlow:
         result = {
             "outcome": outcome, "success": success, "strategy": a.strategy.name,
             "conductor_id": a.conductor_id, "abort_cause": a.abort_cause,
-            "core_abort_reason": a.core_abort_reason,
+            "core_abort_reason": a.core_abort_reason, "handback_note": a.handback_note,
             "phases": [{"phase": p, "t_s": t, "reason": r, "text": x}
                        for p, t, r, x in a.phases],
             "requested_t_s": a.requested_t_s, "engaged_t_s": a.engaged_t_s,

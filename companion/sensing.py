@@ -140,6 +140,23 @@ class Sensing:
         """Neither frozen nor moving against the autopilot's velocity."""
         return self.motion.ok and validator.last_reason is not Rejection.FROZEN
 
+    def throttle_not_centred(self, now: float, store: TelemetryStore) -> str | None:
+        """Why LOITER would not hold height on a handback (None: the throttle stick is
+        centred on a fresh RC_CHANNELS)."""
+        c = self.settings.control
+        rc = store.rc
+        if rc is None or now - rc.t_s > self.settings.watchdogs.rc_stale_s:
+            return "no fresh RC_CHANNELS from the autopilot (pilot's stick position unknown)"
+        i = c.throttle_rc_channel - 1
+        if i >= len(rc.channels_us) or not 800 <= rc.channels_us[i] <= 2200:
+            return f"no valid throttle channel {c.throttle_rc_channel} in RC_CHANNELS"
+        d = rc.channels_us[i] - c.throttle_rc_mid_us
+        if abs(d) <= c.throttle_rc_deadzone_us:
+            return None
+        return (f"throttle stick at {rc.channels_us[i]} µs, not centred "
+                f"({c.throttle_rc_mid_us} ± {c.throttle_rc_deadzone_us}): LOITER would "
+                f"{'descend' if d < 0 else 'climb'}")
+
     def pilot_along(self, now: float, store: TelemetryStore) -> float:
         """The pitch stick as along-conductor velocity, m/s (0 when RC is stale or unused)."""
         c = self.settings.control

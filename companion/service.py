@@ -420,6 +420,11 @@ class CompanionService(LandingFlow, ServiceViews):
             if reason is Reason.PILOT_ABORT and cause not in (None, "pilot_request"):
                 # A watchdog aborts through the core's abort input: name the real cause.
                 self._last_reason_text = f"abort: {cause.replace('_', ' ')} (watchdog)"
+            if (reason in (Reason.SAFE_HEIGHT_REACHED, Reason.CLIMB_OUT_TIMEOUT)
+                    and self._handback_plan(now)[1] is not None):
+                # the flow will ask for BRAKE, not the configured LOITER: say so
+                self._last_reason_text = self._last_reason_text.replace(
+                    "(LOITER)", "(BRAKE: the throttle stick is not centred)")
             if self._attempt is not None:
                 self._transition(now, before, after, reason)
         if self.activity is Activity.ENGAGING and engage:

@@ -19,7 +19,8 @@ watchdogs:
 control:
   rate_hz: 50
   landed_policy: land                 # or hold
-  handback_mode: LOITER               # or BRAKE
+  handback_mode: LOITER               # or BRAKE; LOITER only with the throttle stick centred
+  throttle_rc_channel: 3              # RCMAP_THROTTLE; off-centre or no RC: BRAKE instead
 gating:
   table_path: null                    # the envelope study's gating table (.json/.yaml)
   success_map_path: null              # its success map (.json/.npz); default: PLACEHOLDER

@@ -96,6 +96,8 @@ class FakeFcu:
         self.send_telemetry = True
         self.lidar = "on"              # on | frozen | off
         self.rc_pitch_us = 1500
+        self.rc_throttle_us = 1500     # the pilot holds the throttle centred
+        self.send_rc = True
         self._sp_vel = np.zeros(3)
         self._sp_rate = 0.0
         self._sp_t = -math.inf
@@ -265,8 +267,11 @@ class FakeFcu:
         if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return f.local_position_ned_encode(self._boot_ms(), *s.pos, *s.vel)
         if mid == mavlink.MAVLINK_MSG_ID_RC_CHANNELS:
+            if not self.send_rc:
+                return None
             ch = [1500] * 18
             ch[1] = self.rc_pitch_us
+            ch[2] = self.rc_throttle_us
             return f.rc_channels_encode(self._boot_ms(), 16, *ch, 255)
         if mid == mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
             return f.ekf_status_report_encode(0x33F, 0.05, 0.05, 0.05, 0.05, 0.0)

@@ -161,6 +161,28 @@ async def test_pilot_abort_with_refused_mode_falls_back(tmp_path: Path, broker: 
         assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
 
 
+@pytest.mark.parametrize(("throttle_us", "send_rc", "because"), [
+    (1000, True, "throttle stick at 1000 µs"),        # no transmitter: ArduPilot reads 1000
+    (1500, False, "no fresh RC_CHANNELS"),
+])
+async def test_handback_is_brake_when_loiter_would_move_the_height(
+        tmp_path: Path, broker: int, throttle_us: int, send_rc: bool, because: str) -> None:
+    """LOITER is the configured handback, but with the pilot's throttle stick low (LOITER
+    would descend onto the conductor) or unknown the companion asks for BRAKE, and the
+    record says why."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        fcu.rc_throttle_us, fcu.send_rc = throttle_us, send_rc
+        await wait_for(lambda: svc.sensing.throttle_not_centred(svc._clock(), svc.store)
+                       is not None, 3.0, "the stick state to arrive")
+        assert svc.request_abort().accepted
+        res = await finished(svc)
+        assert fcu.state.mode == BRAKE
+        assert LOITER not in [int(p[1]) for _, c, p in fcu.commands if c == 176]  # DO_SET_MODE
+        assert because in res["handback_note"]
+        assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
+
+
 async def test_abort_while_engaging_and_when_idle(tmp_path: Path, broker: int) -> None:
     """An abort before GUIDED is confirmed cancels the start; with nothing running it is
     refused harmlessly."""
