@@ -136,6 +136,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     w.add_argument("--mode", default="STABILIZE", metavar="MODE",
                    help=f"flight mode at boot, one of {', '.join(MODE_NAMES)} "
                         "(default STABILIZE, as SITL)")
+    w.add_argument("--refuse-mode", action="append", default=[], metavar="MODE",
+                   help="fault injection: refuse MAVLink requests for this mode (repeatable; "
+                        "e.g. GUIDED, to see a companion's start fail safely)")
     w.add_argument("--gps-lock-s", type=float, default=2.0,
                    help="seconds after boot until the GPS has a fix (default 2)")
     w.add_argument("--stream-rate-hz", type=int, default=None, metavar="HZ",
@@ -203,6 +206,7 @@ def settings_from_args(args: argparse.Namespace, *, epoch_unix_s: float | None =
             wind_speed_m_s=args.wind_kmh / 3.6, wind_from_deg=args.wind_from_deg,
             wind_sigma_m_s=args.sigma_kmh / 3.6, lidar=lidar,
             origin=GeoOrigin(*args.home), boot_mode=_mode(args.mode),
+            refuse_modes=frozenset(_mode(m) for m in args.refuse_mode),
             chunk_steps=PHYSICS_HZ // args.loop_hz, gps_lock_s=args.gps_lock_s,
             params={**({f"SR0_{g}": args.stream_rate_hz for g in SR_GROUPS}
                        if args.stream_rate_hz is not None else {}), **dict(args.param)},

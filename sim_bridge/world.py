@@ -87,6 +87,8 @@ class WorldConfig:
     """ArduPilot-named parameter overrides applied at boot."""
     epoch_unix_s: float = 0.0
     """Wall-clock time at boot (SYSTEM_TIME); the shell passes ``time.time()``."""
+    refuse_modes: frozenset[CopterMode] = frozenset()
+    """Fault injection: the autopilot refuses MAVLink requests for these modes."""
 
     def __post_init__(self) -> None:
         if self.chunk_steps < 1:
@@ -143,7 +145,7 @@ class World:
         self._apply_wind()
 
         self.fcu = FcuEndpoint(params, boot_mode=cfg.boot_mode, origin=cfg.origin,
-                               epoch_unix_s=cfg.epoch_unix_s)
+                               epoch_unix_s=cfg.epoch_unix_s, refuse_modes=cfg.refuse_modes)
         self.events: list[Event] = []
         self.lidar_messages: list[dict[str, Any]] = []
         self._tick = 0

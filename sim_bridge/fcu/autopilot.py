@@ -98,9 +98,13 @@ def _rot_yaw(x: float, y: float, yaw: float) -> tuple[float, float]:
 class Autopilot:
     """Copter flight logic (module docstring). Times are simulation seconds since boot."""
 
-    def __init__(self, params: ParamStore, *, boot_mode: CopterMode = CopterMode.STABILIZE
-                 ) -> None:
+    def __init__(self, params: ParamStore, *, boot_mode: CopterMode = CopterMode.STABILIZE,
+                 refuse_modes: frozenset[CopterMode] = frozenset()) -> None:
         self.p = params
+        self.refuse_modes = frozenset(refuse_modes)
+        """Fault injection (``linelander sim --refuse-mode``): mode changes to these,
+        asked for over MAVLink, are refused as a real autopilot refuses one it cannot enter
+        (failsafes and the RC mode switch still get them)."""
         self.rc = RcInput(params)
         self.mode = CopterMode(boot_mode)
         self.armed = False
@@ -289,6 +293,12 @@ class Autopilot:
             return False
         if mode is self.mode:
             return True
+        if mode in self.refuse_modes and reason == "gcs":
+            # (STATUSTEXT carries 50 characters: this fits for every mode name)
+            self._text(Severity.WARNING, f"Mode change to {mode.name} failed: fault "
+                                         "injection")
+            self._event("fcu.mode_refused", mode=mode.name, reason="fault injection")
+            return False
         if MODE_TABLE[mode].requires_position and not self.gps_locked:
             self._text(Severity.WARNING, f"Mode change to {mode.name} failed: requires "
                                          "position")

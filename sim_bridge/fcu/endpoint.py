@@ -72,9 +72,10 @@ class FcuEndpoint:
     """The fake FCU's protocol core (module docstring)."""
 
     def __init__(self, params: ParamStore, *, boot_mode: CopterMode = CopterMode.STABILIZE,
-                 origin: GeoOrigin | None = None, epoch_unix_s: float = 0.0) -> None:
+                 origin: GeoOrigin | None = None, epoch_unix_s: float = 0.0,
+                 refuse_modes: frozenset[CopterMode] = frozenset()) -> None:
         self.params = params
-        self.autopilot = Autopilot(params, boot_mode=boot_mode)
+        self.autopilot = Autopilot(params, boot_mode=boot_mode, refuse_modes=refuse_modes)
         self.wind_estimate = WindEstimate()
         self.telemetry = Telemetry(self.autopilot, params, origin or GeoOrigin(),
                                    self.wind_estimate, epoch_unix_s=epoch_unix_s)

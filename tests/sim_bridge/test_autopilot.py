@@ -75,6 +75,21 @@ def test_unknown_mode_refused() -> None:
     assert ap.mode is CopterMode.STABILIZE
 
 
+def test_refuse_mode_fault_injection() -> None:
+    """``--refuse-mode GUIDED``: a MAVLink request for GUIDED is refused with a STATUSTEXT
+    reason (the mode stays); other modes and the pilot's RC switch still work."""
+    ap = Autopilot(ParamStore(copter_param_specs()), boot_mode=CopterMode.LOITER,
+                   refuse_modes=frozenset({CopterMode.GUIDED}))
+    ap.update(snap(0.0))
+    ap.update(snap(3.0))
+    assert not ap.request_mode(CopterMode.GUIDED, snap(3.0))
+    assert ap.mode is CopterMode.LOITER
+    assert "Mode change to GUIDED failed: fault injection" in texts(ap)
+    assert ap.request_mode(CopterMode.BRAKE, snap(3.1))
+    assert ap.request_mode(CopterMode.GUIDED, snap(3.2), reason="rc")
+    assert ap.mode is CopterMode.GUIDED
+
+
 def test_disarm_refused_in_flight_unless_forced() -> None:
     """The GCS cannot disarm a flying vehicle without the force magic."""
     ap = booted(CopterMode.GUIDED)

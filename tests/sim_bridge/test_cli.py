@@ -64,10 +64,13 @@ def test_options_map_to_settings() -> None:
     assert w.lidar.rate_hz == 20.0
     assert (s.udp_out, s.mqtt, s.tcp, s.speedup) == ((), None, (("0.0.0.0", 5762),), 3.0)
     assert w.boot_mode is CopterMode.GUIDED
+    assert settings_from_args(parse("--refuse-mode", "guided", "--refuse-mode", "4"),
+                              epoch_unix_s=0.0).world.refuse_modes == {CopterMode.GUIDED}
 
 
 @pytest.mark.parametrize("argv", [
     ("--lidar-hz", "50"), ("--cable-height-m", "-1"), ("--mode", "ACRO"),
+    ("--refuse-mode", "WARP"),
     ("--speedup", "0"), ("--start-above-cable", "1"), ("--wind-kmh", "nan"),
 ])
 def test_bad_options_are_config_errors(argv: tuple[str, ...]) -> None:
