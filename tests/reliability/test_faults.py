@@ -10,6 +10,8 @@ import asyncio
 import contextlib
 import os
 import time
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -79,73 +81,91 @@ async def _flushed_lines(svc: CompanionService) -> list[str]:
     return record_lines(svc)
 
 
+@dataclass
+class Descent:
+    """A landing in its descent over the full stack, the fault not yet injected."""
+
+    proxy: MavProxy
+    svc: CompanionService
+    relay: PoseRelay | None
+    before: list[str]
+    """Record lines on disk just before the fault."""
+
+
+@contextlib.asynccontextmanager
+async def descending(tmp_path: Path, broker: PrivateBroker, *, relay: bool = False,
+                     **sections: dict[str, Any]) -> AsyncIterator[Descent]:
+    """Simulator + MAVLink proxy (+ a LiDAR relay the test can corrupt) + the companion,
+    a TSLS landing started and descending."""
+    vehicle = vehicle_name()
+    source = vehicle_name() if relay else vehicle
+    async with contextlib.AsyncExitStack() as stack:
+        sim_port = await stack.enter_async_context(
+            simulator(tmp_path / "sim.log", mqtt=f"127.0.0.1:{broker.port}", vehicle=source))
+        proxy = await stack.enter_async_context(MavProxy(sim_port))
+        pose_relay = (await stack.enter_async_context(
+            relaying(PoseRelay(broker.port, source, vehicle))) if relay else None)
+        svc = CompanionService(settings_for(tmp_path, port=proxy.port, vehicle=vehicle,
+                                            mqtt_port=broker.port, **sections))
+        await stack.enter_async_context(running(svc))
+        await start_landing(svc)
+        await until_descending(svc)
+        yield Descent(proxy, svc, pose_relay, await _flushed_lines(svc))
+
+
 async def test_mavlink_link_cut_mid_descent(tmp_path: Path,
                                             private_broker: PrivateBroker) -> None:
     """The MAVLink link is cut mid-descent: the companion declares the heartbeat lost,
     ends the attempt; when the link returns it reconnects idle and sends no setpoint and
     no GUIDED request; the autopilot stopped descending on its GUIDED timeout."""
-    vehicle = vehicle_name()
-    async with (simulator(tmp_path / "sim.log", mqtt=f"127.0.0.1:{private_broker.port}",
-                          vehicle=vehicle) as sim_port, MavProxy(sim_port) as proxy):
-        svc = CompanionService(settings_for(tmp_path, port=proxy.port, vehicle=vehicle,
-                                             mqtt_port=private_broker.port))
-        async with running(svc):
-            await start_landing(svc)
-            await until_descending(svc)
-            before = await _flushed_lines(svc)
-            t_cut = proxy.cut()
-            await wait_until(lambda: svc.last_result is not None, 15.0, "the attempt's end")
-            res = svc.last_result
-            assert res is not None
-            assert res["outcome"].startswith("heartbeat_lost"), res["outcome"]
-            assert svc.activity is Activity.HANDING_BACK     # still asking for the mode
-            await asyncio.sleep(max(0.0, 3.5 - (time.monotonic() - t_cut)))  # GUID_TIMEOUT
-            await proxy.restore()
-            t_back = time.monotonic()
-            await wait_until(lambda: svc.activity is Activity.IDLE, 15.0,
-                             "the handback once the link is back")
-            await wait_until(lambda: (p := svc.store.local_position) is not None
-                             and p.t_s > t_back + 1.0, 15.0, "telemetry after the link cut")
-            # Only the safety reaction on the wire once the link is back: a zero setpoint
-            # and the handback mode, never a velocity, never GUIDED.
-            for ts, vel, yaw_rate in proxy.wire.setpoints_after(t_cut):
-                assert vel == (0.0, 0.0, 0.0), (ts, vel)
-                assert yaw_rate == 0.0, (ts, yaw_rate)
-            requested = proxy.wire.modes_after(t_cut)
-            assert requested, "no handback mode requested"
-            assert set(requested) <= HANDBACK_MODES, requested
-            assert proxy.wire.fcu_mode in HANDBACK_MODES
-            assert proxy.wire.vd_m_s is not None
-            assert abs(proxy.wire.vd_m_s) < 0.3, "still descending after GUID_TIMEOUT"
-            assert_record_kept(before, svc)
+    async with descending(tmp_path, private_broker) as d:
+        proxy, svc, before = d.proxy, d.svc, d.before
+        t_cut = proxy.cut()
+        await wait_until(lambda: svc.last_result is not None, 15.0, "the attempt's end")
+        res = svc.last_result
+        assert res is not None
+        assert res["outcome"].startswith("heartbeat_lost"), res["outcome"]
+        assert svc.activity is Activity.HANDING_BACK     # still asking for the mode
+        await asyncio.sleep(max(0.0, 3.5 - (time.monotonic() - t_cut)))  # GUID_TIMEOUT
+        await proxy.restore()
+        t_back = time.monotonic()
+        await wait_until(lambda: svc.activity is Activity.IDLE, 15.0,
+                         "the handback once the link is back")
+        await wait_until(lambda: (p := svc.store.local_position) is not None
+                         and p.t_s > t_back + 1.0, 15.0, "telemetry after the link cut")
+        # Only the safety reaction on the wire once the link is back: a zero setpoint
+        # and the handback mode, never a velocity, never GUIDED.
+        for ts, vel, yaw_rate in proxy.wire.setpoints_after(t_cut):
+            assert vel == (0.0, 0.0, 0.0), (ts, vel)
+            assert yaw_rate == 0.0, (ts, yaw_rate)
+        requested = proxy.wire.modes_after(t_cut)
+        assert requested, "no handback mode requested"
+        assert set(requested) <= HANDBACK_MODES, requested
+        assert proxy.wire.fcu_mode in HANDBACK_MODES
+        assert proxy.wire.vd_m_s is not None
+        assert abs(proxy.wire.vd_m_s) < 0.3, "still descending after GUID_TIMEOUT"
+        assert_record_kept(before, svc)
 
 
 async def test_broker_restarted_mid_landing(tmp_path: Path,
                                             private_broker: PrivateBroker) -> None:
     """The broker is killed mid-landing and restarted: the companion aborts (cable lost),
     climbs out and hands back; it reconnects to the new broker and stays idle."""
-    vehicle = vehicle_name()
-    async with (simulator(tmp_path / "sim.log", mqtt=f"127.0.0.1:{private_broker.port}",
-                          vehicle=vehicle) as sim_port, MavProxy(sim_port) as proxy):
-        svc = CompanionService(settings_for(tmp_path, port=proxy.port, vehicle=vehicle,
-                                             mqtt_port=private_broker.port))
-        async with running(svc):
-            await start_landing(svc)
-            await until_descending(svc)
-            before = await _flushed_lines(svc)
-            t_fault = time.monotonic()
-            private_broker.kill()
-            res = await ended(svc)
-            assert res["outcome"] == "aborted"
-            assert res["abort_cause"] == "mqtt_disconnected"
-            private_broker.start()
-            assert broker_up(private_broker.port)
-            await wait_until(lambda: svc.feed.connected, 15.0, "the MQTT reconnection")
-            await wait_until(lambda: svc.snapshot().pose.valid, 20.0, "the feed back")
-            await asyncio.sleep(1.0)
-            assert svc.activity is Activity.IDLE
-            assert_safe_wire(proxy.wire, abort_t_s=abort_t(res), fault_t_s=t_fault)
-            assert_record_kept(before, svc)
+    async with descending(tmp_path, private_broker) as d:
+        proxy, svc, before = d.proxy, d.svc, d.before
+        t_fault = time.monotonic()
+        private_broker.kill()
+        res = await ended(svc)
+        assert res["outcome"] == "aborted"
+        assert res["abort_cause"] == "mqtt_disconnected"
+        private_broker.start()
+        assert broker_up(private_broker.port)
+        await wait_until(lambda: svc.feed.connected, 15.0, "the MQTT reconnection")
+        await wait_until(lambda: svc.snapshot().pose.valid, 20.0, "the feed back")
+        await asyncio.sleep(1.0)
+        assert svc.activity is Activity.IDLE
+        assert_safe_wire(proxy.wire, abort_t_s=abort_t(res), fault_t_s=t_fault)
+        assert_record_kept(before, svc)
 
 
 @pytest.mark.parametrize(("fault", "causes"), [
@@ -160,25 +180,18 @@ async def test_cable_feed_fault_mid_descent(tmp_path: Path, private_broker: Priv
     """The cable feed goes frozen, NaN, jumping or reports another conductor mid-descent:
     the companion aborts, climbs out blind and hands back; nothing lateral is commanded
     on the corrupt feed."""
-    vehicle, source = vehicle_name(), vehicle_name()
-    async with (simulator(tmp_path / "sim.log", mqtt=f"127.0.0.1:{private_broker.port}",
-                          vehicle=source) as sim_port, MavProxy(sim_port) as proxy,
-                relaying(PoseRelay(private_broker.port, source, vehicle)) as relay):
-        svc = CompanionService(settings_for(tmp_path, port=proxy.port, vehicle=vehicle,
-                                             mqtt_port=private_broker.port))
-        async with running(svc):
-            await start_landing(svc)
-            await until_descending(svc)
-            before = await _flushed_lines(svc)
-            t_fault = time.monotonic()
-            relay.fault = fault
-            res = await ended(svc)
-            assert res["outcome"] == "aborted", res["outcome"]
-            cause = res["abort_cause"] or str(res["core_abort_reason"]).lower()
-            assert cause in causes, (res["abort_cause"], res["core_abort_reason"])
-            assert abort_t(res) - t_fault < 1.5, "slow to notice the feed fault"
-            assert_safe_wire(proxy.wire, abort_t_s=abort_t(res), fault_t_s=t_fault)
-            assert_record_kept(before, svc)
+    async with descending(tmp_path, private_broker, relay=True) as d:
+        proxy, svc, relay, before = d.proxy, d.svc, d.relay, d.before
+        assert relay is not None
+        t_fault = time.monotonic()
+        relay.fault = fault
+        res = await ended(svc)
+        assert res["outcome"] == "aborted", res["outcome"]
+        cause = res["abort_cause"] or str(res["core_abort_reason"]).lower()
+        assert cause in causes, (res["abort_cause"], res["core_abort_reason"])
+        assert abort_t(res) - t_fault < 1.5, "slow to notice the feed fault"
+        assert_safe_wire(proxy.wire, abort_t_s=abort_t(res), fault_t_s=t_fault)
+        assert_record_kept(before, svc)
 
 
 @pytest.fixture
@@ -204,35 +217,27 @@ async def test_records_disk_full_mid_descent(tmp_path: Path, private_broker: Pri
     """The records disk fills up mid-descent: the landing goes on undisturbed (a record
     write error is logged and counted, never an abort or a crash), the control loop keeps
     its rate, and what was written before is intact."""
-    vehicle = vehicle_name()
-    async with (simulator(tmp_path / "sim.log", mqtt=f"127.0.0.1:{private_broker.port}",
-                          vehicle=vehicle) as sim_port, MavProxy(sim_port) as proxy):
-        svc = CompanionService(settings_for(tmp_path, port=proxy.port, vehicle=vehicle,
-                                             mqtt_port=private_broker.port,
-                                             records={"directory": str(small_disk)}))
-        async with running(svc):
-            await start_landing(svc)
-            await until_descending(svc)
-            before = await _flushed_lines(svc)
-            def fill() -> None:                           # to the last byte
-                fd = os.open(small_disk / "filler", os.O_WRONLY | os.O_CREAT)
-                try:
-                    for size in (65536, 1):
-                        with contextlib.suppress(OSError):
-                            while os.write(fd, b"\0" * size):
-                                pass
-                finally:
-                    os.close(fd)
-            await asyncio.to_thread(fill)             # off the loop the service runs on
-            ticks0, t0 = svc.ticks, time.monotonic()
-            await wait_until(lambda: svc.recorder.write_errors > 0, 5.0, "a record write error")
-            res = await ended(svc, 40.0)
-            rate = (svc.ticks - ticks0) / (time.monotonic() - t0)
-            assert res["outcome"] == "landed", res["outcome"]
-            assert rate > 40.0, rate
-            assert not [s for s in proxy.wire.setpoints if s[1][2] < -5.0]
-            on_disk = record_lines(svc)
-            assert on_disk[:len(before)] == before
+    async with descending(tmp_path, private_broker, records={"directory": str(small_disk)}) as d:
+        proxy, svc, before = d.proxy, d.svc, d.before
+        def fill() -> None:                           # to the last byte
+            fd = os.open(small_disk / "filler", os.O_WRONLY | os.O_CREAT)
+            try:
+                for size in (65536, 1):
+                    with contextlib.suppress(OSError):
+                        while os.write(fd, b"\0" * size):
+                            pass
+            finally:
+                os.close(fd)
+        await asyncio.to_thread(fill)             # off the loop the service runs on
+        ticks0, t0 = svc.ticks, time.monotonic()
+        await wait_until(lambda: svc.recorder.write_errors > 0, 5.0, "a record write error")
+        res = await ended(svc, 40.0)
+        rate = (svc.ticks - ticks0) / (time.monotonic() - t0)
+        assert res["outcome"] == "landed", res["outcome"]
+        assert rate > 40.0, rate
+        assert not [s for s in proxy.wire.setpoints if s[1][2] < -5.0]
+        on_disk = record_lines(svc)
+        assert on_disk[:len(before)] == before
 
 
 async def test_guided_rejected_by_the_autopilot(tmp_path: Path,
