@@ -204,14 +204,19 @@ class FlightRecorder:
             self.write_errors += 1
             self._log.error("record.write_failed", error=str(exc))
 
-    async def run(self, flush_period_s: float) -> None:
-        """Flush periodically until cancelled; flush what is left on the way out."""
+    async def run(self, flush_period_s: float, *, finish_on_exit: bool = True) -> None:
+        """Flush periodically until cancelled; flush what is left on the way out.
+
+        ``finish_on_exit``: close an open record with ``{"outcome": "service_stopped"}``
+        (the service passes False: it writes the attempt's full result itself once its
+        tasks have stopped).
+        """
         try:
             while True:
                 await asyncio.sleep(flush_period_s)
                 await self.flush()
         finally:
-            if self.active is not None:
+            if finish_on_exit and self.active is not None:
                 self.finish({"outcome": "service_stopped"})
             self.flush_sync()
 

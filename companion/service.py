@@ -209,8 +209,9 @@ class CompanionService(LandingFlow, ServiceViews):
                 tg.create_task(self._control_loop(), name="control")
                 tg.create_task(self._heartbeat_loop(), name="heartbeat")
                 tg.create_task(self._streams_loop(), name="streams")
-                tg.create_task(self.recorder.run(self.settings.records.flush_period_s),
-                               name="recorder")
+                # the full result of an interrupted attempt is written by the finally below
+                tg.create_task(self.recorder.run(self.settings.records.flush_period_s,
+                                                 finish_on_exit=False), name="recorder")
         finally:
             self.notifier.notify("STOPPING=1")
             self._stop_commanding_on_exit()

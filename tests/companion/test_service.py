@@ -181,3 +181,17 @@ async def test_mqtt_reconnects_and_resubscribes(tmp_path: Path,
                        "poses on the new session")
         await ready(svc)
         assert svc.feed.counters["connects"] >= 2
+
+
+async def test_stopped_mid_landing_keeps_the_full_result(tmp_path: Path, broker: int) -> None:
+    """The service stopped (SIGTERM) mid-landing: the record gets the attempt's whole
+    result — outcome service_stopped, the phases flown, the stopping decision — not a bare
+    outcome written by the recorder on its way out."""
+    async with flying(tmp_path) as (_fcu, svc):
+        await landing(svc)
+        await wait_for(lambda: svc.snapshot().phase == "GATE", 20.0, "GATE")
+    (folder,) = [p for p in (tmp_path / "records").iterdir() if p.is_dir()]
+    _ticks, decisions, saved = load_record(folder)
+    assert saved["outcome"] == "service_stopped"
+    assert [p["phase"] for p in saved["phases"]][:2] == ["ALIGN", "GATE"]
+    assert "service.stopping_mid_landing" in {d["event"] for d in decisions}
