@@ -45,7 +45,6 @@ if TYPE_CHECKING:
 
 __all__ = ["Attempt", "Handback", "LandingFlow"]
 
-_HANDBACK_MODES = {"LOITER": CopterMode.LOITER, "BRAKE": CopterMode.BRAKE}
 
 
 @dataclass
@@ -81,10 +80,8 @@ class Handback:
 
     modes: list[int]
     """Candidates, tried in order when the autopilot refuses one."""
-    expect_any_non_guided: bool
     requested_t_s: float = -math.inf
     sent: int = 0
-    why: str = ""
 
 
 class LandingFlow:
@@ -245,8 +242,7 @@ class LandingFlow:
                      text="landed on the conductor; " + ("LAND requested" if policy == "land"
                                                          else "holding in GUIDED"))
         if policy == "land":
-            self._handback = Handback([CopterMode.LAND], expect_any_non_guided=True,
-                                       why="landed policy")
+            self._handback = Handback([CopterMode.LAND])
             self._send_handback_request(now)
         else:
             self._send_hold(now)
@@ -322,7 +318,7 @@ class LandingFlow:
     def _handback_plan(self, now: float) -> tuple[list[int], str | None]:
         """Modes to request, in order, and why LOITER was passed over (None if it was not):
         LOITER is asked for only while the pilot's throttle stick is centred."""
-        first = _HANDBACK_MODES[self.settings.control.handback_mode]
+        first = CopterMode.by_name(self.settings.control.handback_mode)
         if first == CopterMode.LOITER:
             why = self.sensing.throttle_not_centred(now, self.store)
             if why is not None:
@@ -340,7 +336,7 @@ class LandingFlow:
         """Stop streaming; zero setpoint; request BRAKE/LOITER and watch for it."""
         self.activity = Activity.HANDING_BACK
         modes, not_loiter = self._handback_plan(now)
-        self._handback = Handback(modes, expect_any_non_guided=True, why=why)
+        self._handback = Handback(modes)
         if not_loiter is not None:
             self._decide("handback.brake_not_loiter", reason=not_loiter,
                          text=f"handing back in BRAKE, not LOITER: {not_loiter}; centre the "

@@ -29,7 +29,7 @@ from companion.control.estimator import (
 from companion.links.cable_pose import CablePose, CablePoseValidator, Rejection
 from companion.links.mqtt import CableFeed
 from companion.plausibility import MotionConsistency, MotionParams
-from companion.telemetry import TelemetryStore
+from companion.telemetry import TelemetryStore, age_s
 from companion.touchdown import ContactDetector, ContactParams
 from companion.tracking import CableTracker, TrackedMeasurement
 from companion.wind import LeanWindEstimator, WindParams
@@ -140,33 +140,37 @@ class Sensing:
         """Neither frozen nor moving against the autopilot's velocity."""
         return self.motion.ok and validator.last_reason is not Rejection.FROZEN
 
+    def _rc_us(self, now: float, store: TelemetryStore, channel: int) -> int | None:
+        """RC input ``channel`` (1-based), µs, from a fresh RC_CHANNELS; None when RC is
+        stale or absent or the channel is missing or out of the plausible 800–2200 µs."""
+        rc = store.rc
+        if rc is None or age_s(rc, now) > self.settings.watchdogs.rc_stale_s:
+            return None
+        if channel - 1 >= len(rc.channels_us):
+            return None
+        pwm = rc.channels_us[channel - 1]
+        return pwm if 800 <= pwm <= 2200 else None
+
     def throttle_not_centred(self, now: float, store: TelemetryStore) -> str | None:
         """Why LOITER would not hold height on a handback (None: the throttle stick is
         centred on a fresh RC_CHANNELS)."""
         c = self.settings.control
-        rc = store.rc
-        if rc is None or now - rc.t_s > self.settings.watchdogs.rc_stale_s:
-            return "no fresh RC_CHANNELS from the autopilot (pilot's stick position unknown)"
-        i = c.throttle_rc_channel - 1
-        if i >= len(rc.channels_us) or not 800 <= rc.channels_us[i] <= 2200:
-            return f"no valid throttle channel {c.throttle_rc_channel} in RC_CHANNELS"
-        d = rc.channels_us[i] - c.throttle_rc_mid_us
+        pwm = self._rc_us(now, store, c.throttle_rc_channel)
+        if pwm is None:
+            return (f"no fresh, valid throttle channel {c.throttle_rc_channel} in "
+                    "RC_CHANNELS (pilot's stick position unknown)")
+        d = pwm - c.throttle_rc_mid_us
         if abs(d) <= c.throttle_rc_deadzone_us:
             return None
-        return (f"throttle stick at {rc.channels_us[i]} µs, not centred "
+        return (f"throttle stick at {pwm} µs, not centred "
                 f"({c.throttle_rc_mid_us} ± {c.throttle_rc_deadzone_us}): LOITER would "
                 f"{'descend' if d < 0 else 'climb'}")
 
     def pilot_along(self, now: float, store: TelemetryStore) -> float:
         """The pitch stick as along-conductor velocity, m/s (0 when RC is stale or unused)."""
         c = self.settings.control
-        rc = store.rc
-        if rc is None or now - rc.t_s > self.settings.watchdogs.rc_stale_s:
-            return 0.0
-        if self._pilot_rc >= len(rc.channels_us):
-            return 0.0
-        pwm = rc.channels_us[self._pilot_rc]
-        if pwm in (0, 65535) or not 800 <= pwm <= 2200:
+        pwm = self._rc_us(now, store, self._pilot_rc + 1)
+        if pwm is None:
             return 0.0
         d = pwm - c.pilot_rc_trim_us
         if abs(d) <= c.pilot_rc_deadband_us:

@@ -88,9 +88,7 @@ class ServiceViews:
     _period_s: float
     _rates: dict[str, tuple[int, float]]
     _overrun_times: deque[float]
-
-    def _phase(self) -> Phase:
-        return Phase(int(self._core.phase[0]))
+    _phase: Callable[[], Phase]                  # LandingFlow._phase
 
     def _recent_overruns(self, now: float) -> int:
         win = self.settings.watchdogs.overrun_window_s

@@ -163,7 +163,7 @@ async def test_pilot_abort_with_refused_mode_falls_back(tmp_path: Path, broker: 
 
 @pytest.mark.parametrize(("throttle_us", "send_rc", "because"), [
     (1000, True, "throttle stick at 1000 µs"),        # no transmitter: ArduPilot reads 1000
-    (1500, False, "no fresh RC_CHANNELS"),
+    (1500, False, "no fresh, valid throttle channel"),
 ])
 async def test_handback_is_brake_when_loiter_would_move_the_height(
         tmp_path: Path, broker: int, throttle_us: int, send_rc: bool, because: str) -> None:
