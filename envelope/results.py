@@ -25,6 +25,7 @@ the same study gives the same file on any executor.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import platform
@@ -106,7 +107,10 @@ def _versions() -> dict[str, str]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
 def git_commit() -> str:
+    """HEAD of the checkout this process runs from (read once: the code a process has
+    imported does not change under it)."""
     root = Path(__file__).resolve().parents[1]
     try:
         res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
@@ -120,6 +124,7 @@ CODE_PACKAGES = ("envelope", "companion/control", "sim_bridge/physics")
 """The source folders whose code decides a result's numbers (hashed into the file)."""
 
 
+@functools.lru_cache(maxsize=1)
 def code_sha256() -> str:
     """SHA-256 over the Python sources of :data:`CODE_PACKAGES` (path and content): the
     exact code behind a result, committed or not."""

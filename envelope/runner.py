@@ -20,10 +20,9 @@ from __future__ import annotations
 import logging
 import math
 import os
-import resource
 import time
 import zipfile
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -101,10 +100,8 @@ class RunStats:
     wall_s: float = 0.0
     trajectories: int = 0
     physics_steps: int = 0
-    chunks: int = 0
     rounds: int = 0
     fixed_trajectories: int = 0
-    peak_rss_mb: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -434,7 +431,6 @@ def run_study(study: Study, options: RunOptions | None = None,
                     done[res.cells, res.trials] = True
                     steps[res.cells, res.trials] = res.physics_steps
                     stats.trajectories += int(res.cells.shape[0])
-                    stats.chunks += 1
                     for r, row in enumerate(res.trace_rows):
                         trace_rows[int(res.cells[row])] = res.trace_y_m[r]
                         trace_t = res.trace_t_s
@@ -463,7 +459,6 @@ def run_study(study: Study, options: RunOptions | None = None,
     stats.wall_s = time.perf_counter() - t0
     stats.physics_steps = int(steps.sum()) - resumed_steps      # this run's work only
     stats.extra["total_run"] = int(done.sum())
-    stats.peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     traces: dict[str, Any] = {}
     if trace_rows and all(int(c) in trace_rows for c in refs):
         st = study
@@ -480,12 +475,4 @@ def discard_checkpoint(options: RunOptions) -> None:
     """Remove the run's checkpoint (call once its result file is safely written)."""
     if options.checkpoint is not None:
         options.checkpoint.unlink(missing_ok=True)
-
-
-def iter_presets_runs(studies: Iterable[Study], options: RunOptions
-                      ) -> Iterator[tuple[Study, Any, RunStats]]:
-    """Run several studies in turn (the ``paper`` preset)."""
-    for st in studies:
-        ds, stats = run_study(st, options)
-        yield st, ds, stats
 
