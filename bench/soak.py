@@ -36,7 +36,8 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.reliability.stack import MavProxy, json_lines, sim_contact, simulator  # noqa: E402
+from tests.companion.conftest import json_lines, sim_contact  # noqa: E402
+from tests.reliability.stack import MavProxy, simulator  # noqa: E402
 
 
 def _settings(records: Path, port: int, mqtt: tuple[str, int], vehicle: str,

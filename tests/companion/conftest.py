@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import shutil
 import socket
 import subprocess
@@ -34,6 +35,22 @@ def broker() -> int:
     if not broker_up():
         pytest.skip("no MQTT broker on 127.0.0.1:1883")
     return BROKER_PORT
+
+
+def json_lines(path: Path) -> list[dict[str, Any]]:
+    """The JSON objects of a JSON-lines log (other lines skipped)."""
+    out = []
+    for line in path.read_text(errors="replace").splitlines():
+        with contextlib.suppress(ValueError):
+            doc = json.loads(line)
+            if isinstance(doc, dict):
+                out.append(doc)
+    return out
+
+
+def sim_contact(log: Path) -> dict[str, Any] | None:
+    """The simulator's cable-contact verdict in its log, if any."""
+    return next((e for e in json_lines(log) if e.get("event") == "world.cable_contact"), None)
 
 
 def free_port() -> int:

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import socket
 import sys
 import time
@@ -20,6 +19,7 @@ from companion.records import load_record
 from companion.service import CompanionService
 from sim_bridge.gcs import GroundStation as Gcs
 from tests.companion.conftest import free_port, make_settings, running, vehicle_name, wait_for
+from tests.companion.conftest import sim_contact as _sim_verdict
 from tests.companion.flight import ready
 
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.asyncio]
@@ -48,15 +48,6 @@ async def _retry(action: object, cond: object, timeout_s: float, what: str) -> N
             raise TimeoutError(f"timed out waiting for {what}")
         action()                                             # type: ignore[operator]
         await asyncio.sleep(0.5)
-
-
-def _sim_verdict(log: Path) -> dict[str, object] | None:
-    for line in log.read_text(errors="replace").splitlines():
-        with contextlib.suppress(ValueError):
-            ev = json.loads(line)
-            if ev.get("event") == "world.cable_contact":
-                return ev
-    return None
 
 
 async def test_tsls_landing_in_the_simulator(tmp_path: Path, broker: int) -> None:

@@ -22,6 +22,7 @@ from typing import Any
 import pytest
 
 from tests.companion.conftest import free_port, vehicle_name
+from tests.companion.conftest import json_lines as _json_lines
 
 pytestmark = [pytest.mark.slow, pytest.mark.network]
 
@@ -93,18 +94,6 @@ def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> int:
             proc.kill()
             return proc.wait(timeout=5)
     return proc.returncode
-
-
-def _json_lines(path: Path) -> list[dict[str, Any]]:
-    out = []
-    for line in path.read_text(errors="replace").splitlines():
-        try:
-            doc = json.loads(line)
-        except ValueError:
-            continue
-        if isinstance(doc, dict):
-            out.append(doc)
-    return out
 
 
 @pytest.fixture(scope="module")

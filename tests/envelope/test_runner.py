@@ -16,6 +16,7 @@ import pytest
 from envelope.engine import Outcome
 from envelope.results import load_result, write_result
 from envelope.runner import RunOptions, plan_chunks, run_study
+from tests.companion.conftest import free_port as _free_port
 from tests.envelope.conftest import tiny_study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -188,12 +189,6 @@ def test_local_cluster_gives_the_same_file(tmp_path, tiny_result):
     pytest.importorskip("distributed")
     out = _run(tmp_path, "lc.nc", workers=2, chunk_size=4)
     assert out.read_bytes() == tiny_result.read_bytes()
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.mark.slow

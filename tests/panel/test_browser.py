@@ -4,13 +4,13 @@ the state live, slide to start a TSLS landing, screenshot it, press ABORT, see C
 from __future__ import annotations
 
 import shutil
-import socket
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from tests.companion.conftest import free_port as _free_port
 from tests.panel.stack import DemoProcess
 
 pytestmark = [pytest.mark.network, pytest.mark.slow]
@@ -20,12 +20,6 @@ OUTPUT = Path(__file__).resolve().parent / "output"
 TOKEN = "browser-test-pin"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture

@@ -23,23 +23,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.api import Activity
 from companion.control.phases import Phase
 from companion.service import CompanionService
-from tests.companion.conftest import free_port, make_settings
+from tests.companion.conftest import free_port, json_lines, make_settings
 from tests.companion.conftest import wait_for as wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 GUIDED, LOITER, BRAKE, ALT_HOLD = 4, 5, 17, 2
 HANDBACK_MODES = {LOITER, BRAKE, ALT_HOLD}
 Y0_M, H0_M = 0.8, 2.0
-
-
-def json_lines(path: Path) -> list[dict[str, Any]]:
-    out = []
-    for line in path.read_text(errors="replace").splitlines():
-        with contextlib.suppress(ValueError):
-            doc = json.loads(line)
-            if isinstance(doc, dict):
-                out.append(doc)
-    return out
 
 
 LENIENT_WATCHDOGS = {"overrun_abort_count": 1000, "telemetry_stale_s": 0.5}
@@ -86,11 +76,6 @@ async def simulator(log: Path, *, mqtt: str, vehicle: str, wind_kmh: float = 10.
             except TimeoutError:
                 proc.kill()
                 await proc.wait()
-
-
-def sim_contact(log: Path) -> dict[str, Any] | None:
-    """The simulator's cable-contact verdict, if any."""
-    return next((e for e in json_lines(log) if e.get("event") == "world.cable_contact"), None)
 
 
 # ---- the MAVLink proxy --------------------------------------------------------------------

@@ -6,7 +6,6 @@ import argparse
 import asyncio
 import os
 import signal
-import socket
 import sys
 import uuid
 
@@ -18,6 +17,7 @@ from sim_bridge.cli import LIDAR_DEFAULTS, add_arguments, settings_from_args
 from sim_bridge.errors import ConfigError
 from sim_bridge.fcu.modes import CopterMode
 from sim_bridge.physics.lidar import LidarParams
+from tests.companion.conftest import free_port as _free_port
 from tests.sim_bridge.mavpeer import MavPeer
 
 
@@ -101,12 +101,6 @@ def test_linelander_sim_subcommand_keeps_hover() -> None:
     parser = build_parser()
     assert parser.parse_args(["sim", "--tcp", "127.0.0.1:5999"]).tcp == ["127.0.0.1:5999"]
     assert parser.parse_args(["hover", "--seconds", "2"]).seconds == 2.0
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.mark.network

@@ -14,7 +14,6 @@ import contextlib
 import importlib.resources
 import os
 import re
-import socket
 import sys
 from collections.abc import AsyncIterator
 from pathlib import Path
@@ -24,18 +23,13 @@ import pytest
 
 from sim_bridge.fcu.modes import CopterMode
 from sim_bridge.fcu.params import SR_GROUPS
+from tests.companion.conftest import free_port as _free_port
 from tests.sim_bridge.conftest import running_sim
 
 pytestmark = [pytest.mark.network, pytest.mark.slow, pytest.mark.asyncio]
 
 SPEEDUP = 4.0
 STREAMS = {f"SR0_{g}": 4 for g in SR_GROUPS}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 async def _first(gen: AsyncIterator[Any], pred: Any = None, timeout: float = 15.0) -> Any:
