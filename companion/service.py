@@ -51,6 +51,7 @@ health, records).
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import time
 from collections import deque
@@ -136,14 +137,8 @@ class CompanionService(LandingFlow, ServiceViews):
             reconnect_min_s=s.mavlink.reconnect_min_s, reconnect_max_s=s.mavlink.reconnect_max_s,
             silence_reconnect_s=s.mavlink.silence_reconnect_s, clock=clock,
             opener=mavlink_opener)
-        c = s.cable
-        self.validator = CablePoseValidator(FeedLimits(
-            max_payload_bytes=c.max_payload_bytes, max_cables=c.max_cables,
-            max_abs_y_m=c.max_abs_y_m, min_z_m=c.min_z_m, max_z_m=c.max_z_m,
-            max_delay_s=c.max_delay_s, max_future_s=c.max_future_s,
-            min_scan_period_s=c.min_scan_period_s, stamp_clock=c.stamp_clock,
-            sensor_latency_s=c.sensor_latency_s, offset_window_s=c.offset_window_s,
-            resync_after=c.resync_after, frozen_repeats=c.frozen_repeats))
+        self.validator = CablePoseValidator(FeedLimits(   # the cable settings of the same names
+            **{f.name: getattr(s.cable, f.name) for f in dataclasses.fields(FeedLimits)}))
         m = s.mqtt
         self.feed = CableFeed(
             host=m.host, port=m.port, pose_topic=m.pose_topic,

@@ -7,6 +7,7 @@ everything here reads the state the control tick left and builds the pydantic mo
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Callable
@@ -98,10 +99,7 @@ class ServiceViews:
 
     def records(self) -> list[RecordView]:
         """The flight records, newest first."""
-        return [RecordView(record_id=r.record_id, path=r.path, started_utc=r.started_utc,
-                           strategy=r.strategy, outcome=r.outcome, success=r.success,
-                           active=r.active)
-                for r in self.recorder.records()]
+        return [RecordView(**dataclasses.asdict(r)) for r in self.recorder.records()]
 
     def health(self) -> Health:
         """True liveness: heartbeat age, MQTT connected, control-loop tick age."""

@@ -282,8 +282,8 @@ def _success_grid(service: CompanionService, strategy: Strategy,
                   wind_m_s: float | None) -> SuccessGrid:
     smap = service.success_map
     if wind_m_s is None:
-        w = service.snapshot().wind.used_m_s
-        wind_m_s = w if w is not None and math.isfinite(w) else None
+        w = service.sensing.wind_m_s(service._clock(), service.store)   # not a whole snapshot
+        wind_m_s = w if math.isfinite(w) else None
     grid: Any = smap.grids.get(strategy)
     if grid is None:
         return SuccessGrid(strategy=strategy.name, wind_m_s=wind_m_s,
