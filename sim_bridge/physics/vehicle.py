@@ -328,8 +328,9 @@ def ground_wrench_t(G, rb):
 
 @jit
 def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcmd, pcmd,
-              noise_k, rb_prev, dom):
-    """One physics step of trajectory ``i`` (all state arrays of SimState passed as ``s``)."""
+              noise_k, rb_prev, dom, decay, inv_dt):
+    """One physics step of trajectory ``i`` (all state arrays of SimState passed as ``s``;
+    ``decay`` = exp(−dt/τ_motor) and ``inv_dt`` = 1/dt, constants of the batch)."""
     rb = s.rb[i]
     for j in range(RB_SIZE):
         rb_prev[j] = rb[j]
@@ -347,8 +348,6 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
     # motors (dom: scratch row for the rotor accelerations)
     omega = s.omega_rotor_rad_s[i]
     inflow = s.inflow_m_s[i]
-    decay = np.exp(-dt / P.propulsion.motor_tau_s)
-    inv_dt = 1.0 / dt
     for m in range(8):
         w_new, dw = motor_step_decay_t(P.propulsion, omega[m], s.pwm_us[i, m], decay, inv_dt)
         omega[m] = w_new
@@ -406,6 +405,8 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
 
 def _advance_batch(lo, hi, P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, vcmd,
                    yrcmd, pcmd, active, noise, n_steps):
+    decay = np.exp(-P.dt_s / P.propulsion.motor_tau_s)    # per batch, not per step
+    inv_dt = 1.0 / P.dt_s
     for i in range(lo, hi):
         if not active[i]:
             continue
@@ -415,7 +416,7 @@ def _advance_batch(lo, hi, P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, 
             if s.diverged[i]:
                 break
             _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode[i], vcmd[i],
-                      yrcmd[i], pcmd[i], noise[i, k], rb_prev, dom)
+                      yrcmd[i], pcmd[i], noise[i, k], rb_prev, dom, decay, inv_dt)
 
 
 _advance_serial, _advance_parallel = batch_drivers(_advance_batch)
