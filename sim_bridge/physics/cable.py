@@ -298,11 +298,10 @@ def contact_omega_dt(cable: CableParams, mass_kg: float = 20.0, dt_s: float = 1.
 
 
 @jit
-def _pierce_t(C, j, px, py, pz, qw, qx, qy, qz, x_plane):
-    """Conductor j through the body plane x_b = x_plane: (y_b, z_b, yaw_b, s_along)."""
+def _pierce_t(C, j, px, py, pz, qw, qx, qy, qz, x_plane, cpsi, spsi):
+    """Conductor j through the body plane x_b = x_plane: (y_b, z_b, yaw_b, s_along);
+    ``cpsi``, ``spsi`` = cos, sin of the span yaw."""
     nan = math.nan
-    cpsi = math.cos(C.span_yaw_rad)
-    spsi = math.sin(C.span_yaw_rad)
     bxx, bxy, bxz = rotate_t(qw, qx, qy, qz, 1.0, 0.0, 0.0)
     off = C.conductor_offsets_m[j]
     half = 0.5 * C.span_length_m
@@ -342,7 +341,8 @@ def cable_in_body_t(C, j, px, py, pz, qw, qx, qy, qz):
     ``x_along_m``, that point's station along the span from mid-span (beyond
     ±span_length_m/2 the conductor does not exist). NaN when undefined or on NaN input.
     """
-    return _pierce_t(C, j, px, py, pz, qw, qx, qy, qz, 0.0)
+    return _pierce_t(C, j, px, py, pz, qw, qx, qy, qz, 0.0, math.cos(C.span_yaw_rad),
+                     math.sin(C.span_yaw_rad))
 
 
 @jit
@@ -374,6 +374,20 @@ def _box_t(yc, zc, rad, y0, y1, z0, z1):
 
 
 @jit
+def contact_constants_t(C, G):
+    """What ``contact_core_t`` needs of the parameters alone (a batch computes it once):
+    cos and sin of the span yaw, the squared reach (every point of the cage and legs lies
+    within ``reach`` of the CoM, plus the conductor radius) and the conductors' z range."""
+    a = G.legs_half_length_m
+    wmax = max(G.cage_half_width_m, G.legs_zone_half_width_m + G.leg_thickness_m)
+    zmax = max(abs(G.cage_top_z_m), abs(G.legs_bottom_z_m))
+    reach = math.sqrt(a * a + wmax * wmax + zmax * zmax) + C.radius_m
+    z_lo = min(-C.height_m, -C.height_m + C.sag_m)
+    z_hi = max(-C.height_m, -C.height_m + C.sag_m)
+    return math.cos(C.span_yaw_rad), math.sin(C.span_yaw_rad), reach * reach, z_lo, z_hi
+
+
+@jit
 def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
     """Current contact between the drone and the conductors.
 
@@ -382,6 +396,15 @@ def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
     index of the conductor giving it (−1 for NONE), and the contact wrench on the drone
     in body FRD (N, N·m about the CoM). NaN input: part NONE, conductor −1, NaN wrench.
     """
+    cpsi, spsi, reach2, z_lo, z_hi = contact_constants_t(C, G)
+    return contact_core_t(C, G, cpsi, spsi, reach2, z_lo, z_hi, px, py, pz, qw, qx, qy, qz,
+                          vn, ve, vd, p, q, r)
+
+
+@jit
+def contact_core_t(C, G, cpsi, spsi, reach2, z_lo, z_hi, px, py, pz, qw, qx, qy, qz,
+                   vn, ve, vd, p, q, r):
+    """``contact_t`` with ``contact_constants_t(C, G)`` passed in."""
     nan = math.nan
     total = px + py + pz + qw + qx + qy + qz + vn + ve + vd + p + q + r
     if not math.isfinite(total):
@@ -404,22 +427,16 @@ def contact_t(C, G, px, py, pz, qw, qx, qy, qz, vn, ve, vd, p, q, r):
     fx = fy = fz = mx = my = mz = 0.0
     # Broad phase: every point of the cage and legs lies within ``reach`` of the CoM, and
     # conductor j lies at lateral offset ``off`` with z in [−h, −h + sag]; a conductor
-    # farther than reach + radius cannot touch (skipping it changes no number).
-    a = G.legs_half_length_m
-    wmax = max(cw, wt)
-    zmax = max(abs(zt), abs(zl))
-    reach = math.sqrt(a * a + wmax * wmax + zmax * zmax) + rad
-    lateral = -math.sin(C.span_yaw_rad) * px + math.cos(C.span_yaw_rad) * py
-    z_lo = min(-C.height_m, -C.height_m + C.sag_m)
-    z_hi = max(-C.height_m, -C.height_m + C.sag_m)
+    # farther than reach (radius included) cannot touch (skipping it changes no number).
+    lateral = -spsi * px + cpsi * py
     dv = max(z_lo - pz, pz - z_hi, 0.0)
     for j in range(C.conductor_offsets_m.shape[0]):
         dh = lateral - C.conductor_offsets_m[j]
-        if dh * dh + dv * dv > reach * reach:
+        if dh * dh + dv * dv > reach2:
             continue
         for k in range(N_CONTACT_STATIONS):
             xk = (k - 1) * G.legs_half_length_m
-            yc, zc, _, s = _pierce_t(C, j, px, py, pz, qw, qx, qy, qz, xk)
+            yc, zc, _, s = _pierce_t(C, j, px, py, pz, qw, qx, qy, qz, xk, cpsi, spsi)
             if not abs(s) <= half_span:
                 continue
             if abs(yc) > cw + rad or zc < zt - rad or zc > zl + rad:

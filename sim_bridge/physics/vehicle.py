@@ -32,7 +32,12 @@ import numpy as np
 
 from sim_bridge.physics import _validate, geometry
 from sim_bridge.physics._jit import PARALLEL_MIN_BATCH, batch_drivers, jit
-from sim_bridge.physics.cable import CableParams, DroneGeometry, contact_t
+from sim_bridge.physics.cable import (
+    CableParams,
+    DroneGeometry,
+    contact_constants_t,
+    contact_core_t,
+)
 from sim_bridge.physics.drag import DragParams, body_drag_t
 from sim_bridge.physics.llfc import (
     LLFCMode,
@@ -328,9 +333,10 @@ def ground_wrench_t(G, rb):
 
 @jit
 def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcmd, pcmd,
-              noise_k, rb_prev, dom, decay, inv_dt):
+              noise_k, rb_prev, dom, decay, inv_dt, cc):
     """One physics step of trajectory ``i`` (all state arrays of SimState passed as ``s``;
-    ``decay`` = exp(−dt/τ_motor) and ``inv_dt`` = 1/dt, constants of the batch)."""
+    ``decay`` = exp(−dt/τ_motor), ``inv_dt`` = 1/dt and ``cc`` =
+    ``contact_constants_t``: constants of the batch)."""
     rb = s.rb[i]
     for j in range(RB_SIZE):
         rb_prev[j] = rb[j]
@@ -374,8 +380,9 @@ def _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode, vcmd, yrcm
         mx += nx + py_ * gz - pz_ * gy
         my += ny + pz_ * gx - px_ * gz
         mz += nz + px_ * gy - py_ * gx
-    part, cond, cfx, cfy, cfz, cmx, cmy, cmz = contact_t(
-        P.cable, P.geometry, rb[0], rb[1], rb[2], qw, qx, qy, qz, rb[3], rb[4], rb[5], p, q, r)
+    part, cond, cfx, cfy, cfz, cmx, cmy, cmz = contact_core_t(
+        P.cable, P.geometry, cc[0], cc[1], cc[2], cc[3], cc[4], rb[0], rb[1], rb[2],
+        qw, qx, qy, qz, rb[3], rb[4], rb[5], p, q, r)
     s.contact_part[i] = part
     s.contact_conductor[i] = cond
     if part != 0 and s.first_contact_part[i] == 0:
@@ -407,6 +414,7 @@ def _advance_batch(lo, hi, P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, 
                    yrcmd, pcmd, active, noise, n_steps):
     decay = np.exp(-P.dt_s / P.propulsion.motor_tau_s)    # per batch, not per step
     inv_dt = 1.0 / P.dt_s
+    cc = contact_constants_t(P.cable, P.geometry)
     for i in range(lo, hi):
         if not active[i]:
             continue
@@ -416,7 +424,7 @@ def _advance_batch(lo, hi, P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, s, mode, 
             if s.diverged[i]:
                 break
             _step_one(P, wf_phi, wf_chol, wf_c, wf_mean, wf_axes, i, s, mode[i], vcmd[i],
-                      yrcmd[i], pcmd[i], noise[i, k], rb_prev, dom, decay, inv_dt)
+                      yrcmd[i], pcmd[i], noise[i, k], rb_prev, dom, decay, inv_dt, cc)
 
 
 _advance_serial, _advance_parallel = batch_drivers(_advance_batch)
