@@ -151,6 +151,10 @@ class LoopStats(_Model):
     ticks: int
     overruns: int
     overruns_recent: int
+    tick_errors: int
+    """Control ticks that raised (each one handed the vehicle back)."""
+    invalid_setpoints: int
+    """Non-finite setpoints replaced by zero (each one aborted the landing)."""
     latency_p50_ms: float | None
     latency_p99_ms: float | None
     period_p99_ms: float | None

@@ -109,6 +109,7 @@ class LandingFlow:
     _last_reason_text: str
     _decide: Callable[..., None]
     _send_setpoint: Callable[..., None]
+    _telemetry_problem: Callable[[float], str | None]
 
     def _mode(self) -> int | None:
         hb = self.store.heartbeat
@@ -267,7 +268,13 @@ class LandingFlow:
             self._end_attempt(now, "landed")
             return
         if self.settings.control.landed_policy == "hold":
-            if mode == CopterMode.GUIDED:
+            cause = self._telemetry_problem(now)
+            if mode == CopterMode.GUIDED and cause is not None:
+                # no telemetry to hold on: stop pushing, let LAND seat and disarm it
+                self._latch_cause(cause)
+                self._start_handback(now, f"{cause.replace('_', ' ')} while holding",
+                                     land=True)
+            elif mode == CopterMode.GUIDED:
                 self._send_hold(now)
             else:
                 self._decide("landing.hold_released", mode=mode_name(mode),
@@ -306,11 +313,13 @@ class LandingFlow:
 
     def _heartbeat_lost(self, now: float) -> None:
         age = age_s(self.store.heartbeat, now)
+        landed = self.activity is Activity.LANDED
         self._latch_cause("heartbeat_lost")
         self._decide("watchdog.heartbeat_lost", age_s=age, phase=self._phase().name,
-                     text=f"autopilot heartbeat lost ({age:.2f} s): zero setpoint and handback")
+                     text=f"autopilot heartbeat lost ({age:.2f} s): zero setpoint and "
+                          + ("LAND (on the conductor)" if landed else "handback"))
         self._set_outcome("heartbeat_lost")
-        self._start_handback(now, "heartbeat lost")
+        self._start_handback(now, "heartbeat lost", land=landed)
 
     def _handback_modes(self, now: float | None = None) -> list[int]:
         return self._handback_plan(self._clock() if now is None else now)[0]
@@ -332,10 +341,11 @@ class LandingFlow:
         if a is not None and a.outcome is None:
             a.outcome = outcome
 
-    def _start_handback(self, now: float, why: str) -> None:
-        """Stop streaming; zero setpoint; request BRAKE/LOITER and watch for it."""
+    def _start_handback(self, now: float, why: str, *, land: bool = False) -> None:
+        """Stop streaming; zero setpoint; request BRAKE/LOITER (LAND with ``land``: the
+        vehicle sits on the conductor) and watch for it."""
         self.activity = Activity.HANDING_BACK
-        modes, not_loiter = self._handback_plan(now)
+        modes, not_loiter = ([CopterMode.LAND], None) if land else self._handback_plan(now)
         self._handback = Handback(modes)
         if not_loiter is not None:
             self._decide("handback.brake_not_loiter", reason=not_loiter,

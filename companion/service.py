@@ -91,6 +91,8 @@ from companion.views import ServiceViews
 __all__ = ["CompanionService"]
 
 _STATS = 3000
+_TICK_ERRORS_FATAL = 3
+"""Ticks failing in a row that end the service (its supervisor restarts it idle)."""
 _DESCENDING = frozenset({Phase.APPROACH, Phase.DESCEND, Phase.TOUCHDOWN})
 """Phases that command a descent onto the conductor (contact may be inferred from a
 stalled descent)."""
@@ -134,6 +136,7 @@ class CompanionService(LandingFlow, ServiceViews):
         self.link = MavlinkLink(
             url=s.mavlink.parsed_url(), endpoint=self.endpoint, on_events=self._on_mavlink,
             on_frames=self.recorder.frames, on_connected=self._on_mavlink_connected,
+            on_closing=self._last_words,
             reconnect_min_s=s.mavlink.reconnect_min_s, reconnect_max_s=s.mavlink.reconnect_max_s,
             silence_reconnect_s=s.mavlink.silence_reconnect_s, clock=clock,
             opener=mavlink_opener)
@@ -185,6 +188,10 @@ class CompanionService(LandingFlow, ServiceViews):
         self._decisions: deque[str] = deque(maxlen=50)
         self.last_result: dict[str, Any] | None = None
         self._hb_withheld_logged = -math.inf
+        self._last_words_sent: tuple[bool | None, str | None] | None = None
+        self.tick_errors = 0
+        self.invalid_setpoints = 0
+        self._tick_errors_in_row = 0
 
     # ==== running ==========================================================================
 
@@ -211,16 +218,47 @@ class CompanionService(LandingFlow, ServiceViews):
             self.notifier.notify("STOPPING=1")
             self._stop_commanding_on_exit()
 
+    def _last_words(self) -> None:
+        """Stop commanding before the link goes: while a landing is active and the autopilot
+        is (or may be) in GUIDED, a zero setpoint and the handback mode (LAND when already on
+        the conductor). Called by the link as it is shut down, while its transport is still
+        open, and again (if not yet sent) when the service has stopped."""
+        if self._last_words_sent is not None:
+            return
+        if self.activity not in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
+                                 Activity.HANDING_BACK):
+            return
+        mode = self._mode()
+        if mode not in (None, CopterMode.GUIDED) and self.activity is not Activity.ENGAGING:
+            self._last_words_sent = (None, None)          # not flying our setpoints
+            return                                        # (ENGAGING: GUIDED may follow)
+        target = (CopterMode.LAND if self.activity is Activity.LANDED
+                  else self._handback_modes()[0])
+        before = self.sent_total
+        self._send_zero()
+        zero_ok = self.sent_total > before
+        mode_ok = self.link.send(self.endpoint.set_mode(target))
+        self._last_words_sent = (zero_ok, mode_name(target) if mode_ok else None)
+
     def _stop_commanding_on_exit(self) -> None:
         if self.activity in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
                              Activity.HANDING_BACK):
-            mode = self._mode()
-            if mode in (None, CopterMode.GUIDED):
-                self._send_zero()
-                self.link.send(self.endpoint.set_mode(self._handback_modes()[0]))
+            self._last_words()
+            zero_ok, mode_sent = self._last_words_sent or (False, None)
+            if zero_ok is None:
+                text = ("service stopped during a landing; the vehicle was already out of "
+                        "GUIDED: nothing sent")
+            elif zero_ok and mode_sent:
+                text = (f"service stopped during a landing: zero setpoint and {mode_sent} "
+                        "sent")
+            else:
+                text = ("service stopped during a landing: the link was already down, "
+                        "nothing could be sent; the autopilot's GUIDED timeout stops the "
+                        "vehicle: take control")
             self._decide("service.stopping_mid_landing", activity=self.activity.value,
-                         text="service stopped during a landing: zero setpoint and handback "
-                              "mode sent")
+                         zero_setpoint_sent=zero_ok, mode_sent=mode_sent, text=text)
+            if zero_ok is False or (zero_ok and mode_sent is None):
+                self._log.error("service.stop_not_sent", text=text)
             self._finish("service_stopped")
         self.recorder.flush_sync()
 
@@ -253,12 +291,37 @@ class CompanionService(LandingFlow, ServiceViews):
             late = now - expected > period
             if self.last_tick_t_s is not None:
                 self.periods_s.append(now - self.last_tick_t_s)
-            self._tick(now, trigger_t)
+            try:
+                self._tick(now, trigger_t)
+                self._tick_errors_in_row = 0
+            except Exception:
+                self._tick_failed(now)
             done = self._clock()
             self.tick_compute_s.append(done - now)
             if late or done - now > self.settings.watchdogs.overrun_budget_s:
                 self._overrun(now, late=late, compute_s=done - now)
             await asyncio.sleep(0)              # never starve the other tasks
+
+    def _tick_failed(self, now: float) -> None:
+        """A tick raised: a defect, not a condition of flight. Stop commanding and hand back
+        at once (the safe reaction to anything unclear); a tick that keeps failing ends the
+        service, which comes back idle under its supervisor."""
+        self.tick_errors += 1
+        self._tick_errors_in_row += 1
+        self._log.exception("loop.tick_failed", activity=self.activity.value,
+                            in_a_row=self._tick_errors_in_row, total=self.tick_errors)
+        if self.activity in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED):
+            self._latch_cause("tick_error")
+            self._set_outcome("aborted")
+            try:
+                self._start_handback(now, "control tick failed",
+                                     land=self.activity is Activity.LANDED)
+            except Exception:
+                self._log.exception("loop.handback_failed")
+                raise
+        if self._tick_errors_in_row >= _TICK_ERRORS_FATAL:
+            raise RuntimeError(f"the control tick failed {self._tick_errors_in_row} times "
+                               "in a row") from None
 
     def _tick_age_s(self) -> float:
         return (math.inf if self.last_tick_t_s is None
@@ -365,7 +428,8 @@ class CompanionService(LandingFlow, ServiceViews):
             if hb is not None and not hb.armed:
                 self._disarmed(now)
                 return
-            cause = self._abort_request or self._telemetry_problem(now) or self._overrun_problem()
+            cause = (self._abort_request or self._telemetry_problem(now)
+                     or self._overrun_problem(now))
             self._abort_request = None
             if cause is not None:
                 pilot_abort = True
@@ -437,8 +501,8 @@ class CompanionService(LandingFlow, ServiceViews):
             return "telemetry_stale"
         return None
 
-    def _overrun_problem(self) -> str | None:
-        if len(self._overrun_times) >= self.settings.watchdogs.overrun_abort_count:
+    def _overrun_problem(self, now: float) -> str | None:
+        if self._recent_overruns(now) >= self.settings.watchdogs.overrun_abort_count:
             return "loop_overrun"
         return None
 
@@ -459,7 +523,14 @@ class CompanionService(LandingFlow, ServiceViews):
         boot = att.time_boot_s + (now - att.t_s) if att is not None else 0.0
         try:
             frame = self.endpoint.velocity_setpoint(vel, yaw_rate, boot)
-        except ValueError:
+        except ValueError as exc:
+            # The core never outputs one (property-tested); if it ever does, the vehicle
+            # gets a zero setpoint and the landing is aborted, loudly.
+            self.invalid_setpoints += 1
+            self._log.error("setpoint.invalid", vel=vel, yaw_rate=yaw_rate, error=str(exc),
+                            total=self.invalid_setpoints)
+            if self.activity is Activity.LANDING and self._abort_request is None:
+                self._abort_request = "invalid_setpoint"
             frame = self.endpoint.velocity_setpoint((0.0, 0.0, 0.0), 0.0, boot)
         if self.link.send(frame):
             self.sent_total += 1

@@ -73,6 +73,8 @@ class ServiceViews:
     max_wind_m_s: float
     ticks: int
     overruns: int
+    tick_errors: int
+    invalid_setpoints: int
     sent_total: int
     last_tick_t_s: float | None
     latencies_s: deque[float]
@@ -271,6 +273,7 @@ class ServiceViews:
             tick_age_s=None if self.last_tick_t_s is None else now - self.last_tick_t_s,
             rate_hz=self.settings.control.rate_hz, ticks=self.ticks, overruns=self.overruns,
             overruns_recent=self._recent_overruns(now),
+            tick_errors=self.tick_errors, invalid_setpoints=self.invalid_setpoints,
             latency_p50_ms=float(np.percentile(lat, 50)) if lat.size else None,
             latency_p99_ms=float(np.percentile(lat, 99)) if lat.size else None,
             period_p99_ms=float(np.percentile(per, 99)) if per.size else None)

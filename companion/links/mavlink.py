@@ -48,6 +48,9 @@ class MavlinkLink:
         on_events: receives each chunk's events (store them; do not decide here).
         on_frames: receives (frames, "rx"|"tx") for the flight record.
         on_connected: called after each (re)connection (to re-request message rates).
+        on_closing: called when the link is being shut down (its task cancelled: the
+            service stopping or failing) while a transport is still open, so that last
+            frames (a zero setpoint, a handback mode) can still go out on it.
         reconnect_min_s, reconnect_max_s: backoff bounds.
         silence_reconnect_s: re-open a TCP/serial link silent this long.
         clock: monotonic clock, s.
@@ -57,7 +60,8 @@ class MavlinkLink:
 
     def __init__(self, *, url: MavlinkUrl, endpoint: MavlinkEndpoint,
                  on_events: Callable[[list[Event]], None], on_frames: FrameSink | None = None,
-                 on_connected: Callable[[], None] | None = None, reconnect_min_s: float = 0.2,
+                 on_connected: Callable[[], None] | None = None,
+                 on_closing: Callable[[], None] | None = None, reconnect_min_s: float = 0.2,
                  reconnect_max_s: float = 5.0, silence_reconnect_s: float = 3.0,
                  clock: Callable[[], float] = time.monotonic, opener: Opener | None = None,
                  rng: random.Random | None = None) -> None:
@@ -66,6 +70,7 @@ class MavlinkLink:
         self._on_events = on_events
         self._on_frames = on_frames
         self._on_connected = on_connected
+        self._on_closing = on_closing
         self._min_s = reconnect_min_s
         self._max_s = reconnect_max_s
         self._silence_s = silence_reconnect_s
@@ -120,6 +125,13 @@ class MavlinkLink:
                 await self._pump(transport)
             except LinkError as exc:
                 self._log.warning("link.lost", error=str(exc))
+            except asyncio.CancelledError:
+                if self._on_closing is not None:
+                    try:
+                        self._on_closing()        # last frames, while the transport is open
+                    except Exception:             # never mask the cancellation
+                        self._log.exception("link.on_closing_failed")
+                raise
             finally:
                 self._transport = None
                 self.connected_since_t_s = None

@@ -10,8 +10,11 @@ from pathlib import Path
 import pytest
 
 from companion.api import Activity
-from tests.companion.conftest import PrivateBroker, wait_for
-from tests.companion.fake_fcu import BRAKE, GUIDED, LOITER, FakeFcu
+from companion.records import load_record
+from companion.sdnotify import SystemdNotifier
+from companion.service import CompanionService
+from tests.companion.conftest import PrivateBroker, make_settings, running, vehicle_name, wait_for
+from tests.companion.fake_fcu import BRAKE, GUIDED, LAND, LOITER, FakeFcu
 from tests.companion.flight import after, assert_safe_end, flying, landing
 
 pytestmark = [pytest.mark.network, pytest.mark.asyncio]
@@ -238,3 +241,115 @@ async def test_publisher_offline_aborts(tmp_path: Path, broker: int) -> None:
         assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
         async with aiomqtt.Client("127.0.0.1", broker) as c:          # clear the retained
             await c.publish(svc.feed.publisher_status_topic, b"", qos=1, retain=True)
+
+
+# ---- the service itself stopping or failing mid-landing -------------------------------------
+
+
+async def test_service_stopped_mid_landing_hands_back(tmp_path: Path, broker: int) -> None:
+    """SIGTERM (the service task cancelled) mid-landing: before the MAVLink link closes,
+    a zero setpoint and the handback mode go out on it, and the record says they did."""
+    vehicle = vehicle_name()
+    async with FakeFcu(vehicle=vehicle) as fcu:
+        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle),
+                               notifier=SystemdNotifier(environ={}))
+        async with running(svc):
+            await landing(svc)
+            await wait_for(lambda: len(fcu.setpoints) > 10, 2.0, "setpoints streaming")
+            assert fcu.state.mode == GUIDED
+            t_stop = fcu.now()
+        await wait_for(lambda: fcu.state.mode != GUIDED, 2.0, "the handback mode")
+        t_change, mode, by = fcu.mode_changes[-1]
+        assert by == "command"
+        assert mode in (LOITER, BRAKE)
+        last = fcu.setpoints[-1]
+        assert last.t_s > t_stop
+        assert last.vel == (0.0, 0.0, 0.0)
+        assert last.yaw_rate == 0.0
+        assert not after(fcu, t_change + 0.05)
+    (folder,) = [p for p in (tmp_path / "records").iterdir() if p.is_dir()]
+    _ticks, decisions, saved = load_record(folder)
+    assert saved["outcome"] == "service_stopped"
+    (stop,) = [d for d in decisions if d["event"] == "service.stopping_mid_landing"]
+    assert stop["zero_setpoint_sent"] is True
+    assert stop["mode_sent"] in ("LOITER", "BRAKE")
+
+
+async def test_a_failing_tick_hands_back(tmp_path: Path, broker: int,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """A defect raises in one control tick mid-landing: the service keeps running, stops
+    commanding at once (zero setpoint), hands back, and counts it."""
+    async with flying(tmp_path) as (fcu, svc):
+        await landing(svc)
+        await wait_for(lambda: len(fcu.setpoints) > 10, 2.0, "setpoints streaming")
+        real, calls = svc.sensing.update, []
+
+        def broken_once(*args, **kwargs):  # type: ignore[no-untyped-def]
+            calls.append(fcu.now())
+            if len(calls) == 1:
+                raise RuntimeError("injected defect")
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(svc.sensing, "update", broken_once)
+        res = await finished(svc, 5.0)
+        assert res["abort_cause"] == "tick_error"
+        assert res["outcome"] == "aborted"
+        assert svc.tick_errors == 1
+        assert svc.loop_stats().tick_errors == 1
+        assert_safe_end(fcu, svc, abort_t_s=calls[0])
+        assert svc.ticks > len(calls) - 1                 # the loop went on ticking
+
+
+async def test_a_tick_that_keeps_failing_ends_the_service(tmp_path: Path, broker: int,
+                                                          monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """A tick that fails every time: the first failure hands back, the third in a row ends
+    the service with the error (its supervisor restarts it idle); nothing streams on."""
+    vehicle = vehicle_name()
+    async with FakeFcu(vehicle=vehicle) as fcu:
+        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle),
+                               notifier=SystemdNotifier(environ={}))
+        task = asyncio.create_task(svc.run())
+        try:
+            await landing(svc)
+            await wait_for(lambda: len(fcu.setpoints) > 10, 2.0, "setpoints streaming")
+
+            def broken(*args, **kwargs):  # type: ignore[no-untyped-def]
+                raise RuntimeError("injected defect")
+
+            monkeypatch.setattr(svc.sensing, "update", broken)
+            t0 = fcu.now()
+            with pytest.raises(ExceptionGroup) as info:
+                async with asyncio.timeout(5.0):
+                    await task
+        finally:
+            task.cancel()
+        assert info.group_contains(RuntimeError, match="failed 3 times in a row")
+        await wait_for(lambda: fcu.state.mode != GUIDED, 2.0, "the handback mode")
+        assert fcu.mode_changes[-1][2] == "command"
+        assert all(s.vel == (0.0, 0.0, 0.0) for s in after(fcu, t0 + 0.05))
+        assert not after(fcu, fcu.mode_changes[-1][0] + 0.05)
+
+
+@pytest.mark.parametrize("fault", ["heartbeat", "telemetry"])
+async def test_a_fault_on_the_conductor_asks_for_land(tmp_path: Path, broker: int,
+                                                      fault: str) -> None:
+    """Landed and holding in GUIDED (``landed_policy = hold``): heartbeat lost, or the
+    telemetry going stale, stops the push and asks for LAND (seat and disarm), never the
+    BRAKE/LOITER of an airborne handback, which would hover on the conductor."""
+    async with flying(tmp_path, control={"landed_policy": "hold"},
+                      fcu={"start_e_m": 0.3, "start_h_m": 1.6}) as (fcu, svc):
+        await landing(svc, "TSLS")
+        await wait_for(lambda: svc.activity is Activity.LANDED, 40.0, "LANDED", poll_s=0.05)
+        if fault == "heartbeat":
+            fcu.send_heartbeat = False
+        else:
+            fcu.send_telemetry = False
+        await wait_for(lambda: fcu.state.mode != GUIDED, 3.0, "a mode change")
+        t_change, mode, by = fcu.mode_changes[-1]
+        assert (mode, by) == (LAND, "command")
+        assert not after(fcu, t_change + 0.05)
+        fcu.send_heartbeat = fcu.send_telemetry = True
+        res = await finished(svc, 5.0)
+        assert res["abort_cause"] == ("heartbeat_lost" if fault == "heartbeat"
+                                      else "telemetry_stale")
