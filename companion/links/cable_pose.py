@@ -162,6 +162,7 @@ class CablePoseValidator:
         self._last_seq: int | None = None
         self._last_stamp = -math.inf
         self._offsets: deque[tuple[float, float]] = deque()   # (t_recv, sample), increasing
+        self._prior_offset = math.inf         # the offset before a reconnect (reset)
         self._repeats: dict[int, tuple[tuple[float, float, float], int]] = {}
         self._candidates: list[_Candidate] = []
 
@@ -180,8 +181,15 @@ class CablePoseValidator:
             self.last_reason = None
         return result
 
-    def reset(self) -> None:
-        """Forget the timeline (a new broker session); counters are kept."""
+    def reset(self, *, keep_clock: bool = False) -> None:
+        """Forget the timeline; counters are kept.
+
+        ``keep_clock`` (a new broker session, same sensor): the sensor-clock offset learnt so
+        far stays as the prior for judging delays, so the first message after a reconnect
+        is still refused when it is old (a queued or replayed pose). Without it (a publisher
+        that re-synchronised on a new clock) the first message has nothing to be judged
+        against."""
+        self._prior_offset = self._offset() if keep_clock else math.inf
         self._last_seq = None
         self._last_stamp = -math.inf
         self._offsets.clear()
@@ -286,6 +294,8 @@ class CablePoseValidator:
             while self._offsets and self._offsets[0][0] < t_recv_s - lim.offset_window_s:
                 self._offsets.popleft()
             offset = self._offset()
+            if math.isinf(offset):
+                offset = self._prior_offset   # inf too when nothing is known
             delay = 0.0 if math.isinf(offset) else sample - offset
         if delay < -lim.max_future_s:
             return Rejection.FUTURE

@@ -152,7 +152,7 @@ class CableFeed:
         if up:
             self.connected_since_t_s, self.disconnected_since_t_s = now, None
             self.counters["connects"] += 1
-            self.validator.reset()
+            self.validator.reset(keep_clock=True)   # same sensor: its clock offset holds
             self._log.info("mqtt.connected", topic=self.pose_topic)
         else:
             self.connected_since_t_s, self.disconnected_since_t_s = None, now

@@ -126,6 +126,24 @@ def test_restarted_publisher_resynchronises() -> None:
     assert v.counters["resyncs"] == 1
 
 
+def test_old_message_after_a_reconnect_is_stale() -> None:
+    """A new broker session (reset keeping the clock): a pose stamped 2 s ago arriving first
+    is refused as STALE, not taken as fresh; a fresh one is accepted; a publisher restarted
+    on a new clock still re-synchronises."""
+    v = CablePoseValidator(FeedLimits(max_delay_s=0.3, resync_after=5))
+    feed(v, 10)                                          # offset 95.05 s learnt
+    v.reset(keep_clock=True)
+    t = 102.0
+    assert v.submit(msg(20, t - 95.05 - 2.0), t) is Rejection.STALE
+    assert isinstance(v.submit(msg(21, t - 95.05 + 0.01), t + 0.02), CablePose)
+    v.reset(keep_clock=True)
+    out = feed(v, 8, t0=110.0, stamp0=0.0, seq0=0)       # new clock: offset 110.05 s
+    assert out[:4] == [Rejection.STALE] * 4
+    assert all(isinstance(p, CablePose) for p in out[4:])
+    v.reset()                                            # without the clock: nothing to judge
+    assert isinstance(v.submit(msg(40, 1.0), 200.0), CablePose)
+
+
 def test_unix_clock_mode() -> None:
     """With synchronised UNIX stamps the delay is measured directly."""
     v = CablePoseValidator(FeedLimits(stamp_clock="unix", max_delay_s=0.3))
