@@ -345,14 +345,23 @@ async def _scripted_landing(args: argparse.Namespace, svc: CompanionService, url
     verdict = None
     with contextlib.suppress(TimeoutError):
         verdict = await wait_for(lambda: sim_verdict(sim_log), 5.0, "the simulator verdict")
-    ok = result.get("outcome") == "landed" and bool(result.get("success"))
+    sim_says = verdict.get("verdict") if verdict else None
+    # Success needs both witnesses: the companion's record and the simulator's own judge.
+    ok = (result.get("outcome") == "landed" and bool(result.get("success"))
+          and sim_says == "SUCCESS")
     summary = {
         "outcome": result.get("outcome"), "success": result.get("success"),
         "strategy": args.strategy, "phases": [p.get("phase") for p in result.get("phases", [])],
         "record_id": start.get("record_id"),
-        "simulator_verdict": verdict.get("verdict") if verdict else None,
+        "simulator_verdict": sim_says,
     }
     print(json.dumps(summary), flush=True)
-    print("landed successfully" if ok else "the landing did not succeed", flush=True)
+    if ok:
+        print("landed successfully", flush=True)
+    elif result.get("success") and sim_says != "SUCCESS":
+        print(f"the companion scored a success but the simulator says {sim_says}: "
+              "not counted as one", flush=True)
+    else:
+        print("the landing did not succeed", flush=True)
     return 0 if ok else 1
 
