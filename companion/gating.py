@@ -23,9 +23,11 @@ absent)::
 study's coordinates, the estimator's ``y_m`` and ``h_m``). :meth:`SuccessMap.estimate`
 interpolates bilinearly in (y0, z0) and linearly between winds; outside the (y0, z0)
 grid or above the highest wind it answers "no data" (None), below the lowest wind it
-uses the lowest (flagged ``extrapolated``). The envelope study (NetCDF) will be converted
-to this format; until then the shipped map is a PLACEHOLDER built by
-:func:`placeholder_success_map` (see its docstring for exactly what it claims).
+uses the lowest (flagged ``extrapolated``). ``linelander envelope export-map`` writes it
+from a study's NetCDF result; the shipped map is the export of the ``strategies`` preset
+(DLS and TSLS, 5/10/15/20 km/h, 10 trials a state, the DESIGN tolerances and the shipped
+gains; its ``provenance`` names the run). A map whose ``placeholder`` is true is shown
+to the pilot as such.
 """
 
 from __future__ import annotations
@@ -54,7 +56,6 @@ __all__ = [
     "SuccessMap",
     "load_gate",
     "load_success_map",
-    "placeholder_success_map",
     "wilson_interval",
 ]
 
@@ -291,36 +292,3 @@ def _read_npz(path: Path) -> dict[str, Any]:
     except (OSError, KeyError, ValueError) as exc:
         raise GatingTableError(f"cannot read success map {path}: {exc}") from exc
     return {**meta, "maps": maps}
-
-
-def placeholder_success_map(ready_zone: ReadyZone, max_wind_m_s: float) -> dict[str, Any]:
-    """The shipped PLACEHOLDER map, derived from the start gating and nothing else.
-
-    What it claims, exactly: success rate 1 where the start state lies inside the
-    ready-to-align zone and the wind is at most ``max_wind_m_s`` (the default settings:
-    the study's start domain and its highest wind), 0 elsewhere on the grid; ``trials`` 0
-    everywhere, so the 95 % Wilson interval is [0, 1] everywhere: no Monte Carlo run stands
-    behind these numbers. The envelope study replaces this file with measured rates.
-    """
-    y0 = np.round(np.arange(-2.0, 2.0001, 0.25), 6)
-    z0 = np.round(np.arange(1.0, 3.0001, 0.25), 6)
-    wind = np.round(np.array([5.0, 10.0, 15.0, 20.0]) / 3.6, 6)
-    zone = ready_zone
-    inside = ((y0[None, :] >= zone.y_min_m) & (y0[None, :] <= zone.y_max_m)
-              & (z0[:, None] >= zone.h_min_m) & (z0[:, None] <= zone.h_max_m))
-    rate = np.where((wind[:, None, None] <= max_wind_m_s + 1e-9) & inside[None], 1.0, 0.0)
-    zeros = np.zeros_like(rate)
-    grid = {"y0_m": y0.tolist(), "z0_m": z0.tolist(), "wind_m_s": wind.tolist(),
-            "success_rate": rate.tolist(), "trials": zeros.astype(int).tolist(),
-            "wilson_low": zeros.tolist(), "wilson_high": np.ones_like(rate).tolist()}
-    return {
-        "format": MAP_FORMAT, "version": 1, "placeholder": True,
-        "provenance": ("PLACEHOLDER - no Monte Carlo behind these numbers. Derived from the "
-                       "start gating only: success_rate 1 inside the default ready-to-align "
-                       "zone at winds up to the default max_wind_m_s, 0 elsewhere; trials 0, "
-                       "so the 95 % Wilson interval is [0, 1] everywhere. Regenerate with "
-                       "companion.gating.placeholder_success_map; the envelope study "
-                       "replaces it with measured success rates."),
-        "confidence": 0.95,
-        "maps": {"DLS": grid, "TSLS": grid},
-    }

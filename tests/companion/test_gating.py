@@ -18,7 +18,6 @@ from companion.gating import (
     ReadyZone,
     load_gate,
     load_success_map,
-    placeholder_success_map,
     wilson_interval,
 )
 
@@ -34,21 +33,32 @@ def test_shipped_table_loads_into_the_core_params() -> None:
     assert not ReadyZone().contains(0.0, 1.0)
 
 
-def test_shipped_map_is_the_documented_placeholder() -> None:
-    """The shipped map is exactly what placeholder_success_map derives from the default
-    start gating, says so, and claims nothing: trials 0, Wilson interval [0, 1]."""
-    from companion.config import load_settings
-
-    g = load_settings(environ={}).gating
+def test_shipped_map_is_the_strategies_study() -> None:
+    """The shipped map is the envelope study's export (``strategies`` preset), not a
+    placeholder: 10 trials a state, both strategies, the four DESIGN winds; its figures
+    behave as the study reports (TSLS above DLS, success falling with the wind), and the
+    live estimate carries a real confidence interval."""
     shipped = json.loads(DEFAULT_MAP.read_text())
-    assert shipped == json.loads(json.dumps(placeholder_success_map(g.ready_zone,
-                                                                    g.max_wind_m_s)))
-    assert shipped["placeholder"] is True
-    assert "PLACEHOLDER" in shipped["provenance"]
+    assert shipped["placeholder"] is False
+    assert "envelope study 'strategies'" in shipped["provenance"]
     m = load_success_map()
-    e = m.estimate(Strategy.TSLS, 0.3, 2.0, 10 / 3.6)
-    assert (e.probability, e.low, e.high, e.trials, e.placeholder) == (1.0, 0.0, 1.0, 0.0, True)
-    assert m.estimate(Strategy.TSLS, 1.75, 2.0, 10 / 3.6).probability == 0.0
+    assert not m.placeholder
+    assert set(m.grids) == {Strategy.DLS, Strategy.TSLS}
+    means = {}
+    for strategy, g in m.grids.items():
+        assert np.allclose(g.wind * 3.6, [5, 10, 15, 20], atol=1e-4)
+        assert np.all(g.trials == 10)
+        assert g.y0.min() == -1.5 and g.y0.max() == 1.5
+        means[strategy] = g.rate.mean(axis=(1, 2))
+        assert np.all(np.diff(means[strategy]) < 0), means      # worse with wind
+    assert np.all(means[Strategy.TSLS] > means[Strategy.DLS])
+    e = m.estimate(Strategy.TSLS, 0.0, 2.0, 10 / 3.6)
+    assert e.trials == 10
+    assert e.low is not None and e.high is not None and e.probability is not None
+    assert 0.0 <= e.low <= e.probability <= e.high <= 1.0
+    assert e.high - e.low < 0.6                                 # 10 trials, not [0, 1]
+    assert not e.placeholder
+    assert m.estimate(Strategy.TSLS, 1.75, 2.0, 10 / 3.6).probability is None   # off grid
 
 
 def write_map(tmp_path: Path, **grid: Any) -> Path:
