@@ -147,18 +147,25 @@ async def test_mavlink_link_cut_mid_descent(tmp_path: Path,
         assert_record_kept(before, svc)
 
 
-async def test_broker_restarted_mid_landing(tmp_path: Path,
-                                            private_broker: PrivateBroker) -> None:
-    """The broker is killed mid-landing and restarted: the companion aborts (cable lost),
-    climbs out and hands back; it reconnects to the new broker and stays idle."""
+@pytest.mark.parametrize("back_after_s", [None, 0.3], ids=["after-the-abort", "at-once"])
+async def test_broker_restarted_mid_landing(tmp_path: Path, private_broker: PrivateBroker,
+                                            back_after_s: float | None) -> None:
+    """The broker is killed mid-landing and restarted, once the abort has run its course or
+    0.3 s later (a supervisor restarting it at once): either way the companion aborts
+    (MQTT lost), climbs out and hands back — a broker that comes straight back does not
+    resume the landing — then reconnects to the new broker and stays idle."""
     async with descending(tmp_path, private_broker) as d:
         proxy, svc, before = d.proxy, d.svc, d.before
         t_fault = time.monotonic()
         private_broker.kill()
+        if back_after_s is not None:
+            await asyncio.sleep(back_after_s)    # the supervisor's delay: the fault's shape
+            private_broker.start()
         res = await ended(svc)
         assert res["outcome"] == "aborted"
         assert res["abort_cause"] == "mqtt_disconnected"
-        private_broker.start()
+        if back_after_s is None:
+            private_broker.start()
         assert broker_up(private_broker.port)
         await wait_until(lambda: svc.feed.connected, 15.0, "the MQTT reconnection")
         await wait_until(lambda: svc.snapshot().pose.valid, 20.0, "the feed back")

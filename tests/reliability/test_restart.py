@@ -92,9 +92,14 @@ def _record_lines(records: Path) -> dict[str, list[str]]:
             for p in records.glob("*/decisions.jsonl")}
 
 
+@pytest.mark.parametrize("restart_after_s", [1.0, 3.5],
+                         ids=["while-guided-still-flies", "after-guid-timeout"])
 async def test_companion_killed_mid_descent_restarts_idle(tmp_path: Path,
-                                                          private_broker: PrivateBroker) -> None:
-    """SIGKILL mid-descent, restart: idle, no GUIDED, no setpoint; old record intact."""
+                                                          private_broker: PrivateBroker,
+                                                          restart_after_s: float) -> None:
+    """SIGKILL mid-descent, restart 1 s later (the autopilot still flying the last
+    setpoint in GUIDED) or after GUID_TIMEOUT: idle, no GUIDED, no setpoint, no mode
+    change; the old record intact."""
     vehicle = vehicle_name()
     async with (simulator(tmp_path / "sim.log", mqtt=f"127.0.0.1:{private_broker.port}",
                           vehicle=vehicle) as sim_port, MavProxy(sim_port) as proxy):
@@ -115,7 +120,7 @@ async def test_companion_killed_mid_descent_restarts_idle(tmp_path: Path,
         assert before
         assert max(len(v) for v in before.values()) > 50
         # The autopilot flies the last setpoint for GUID_TIMEOUT (3 s), then holds.
-        await asyncio.sleep(max(0.0, 3.5 - (time.monotonic() - t_kill)))
+        await asyncio.sleep(max(0.0, restart_after_s - (time.monotonic() - t_kill)))
         t_restart = time.monotonic()
         async with Proc(tmp_path, settings, 2) as second:
             await wait_until(lambda: second.status() is not None, 30.0,
