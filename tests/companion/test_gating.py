@@ -48,13 +48,16 @@ def test_shipped_map_is_the_strategies_study() -> None:
     for strategy, g in m.grids.items():
         assert np.allclose(g.wind * 3.6, [5, 10, 15, 20], atol=1e-4)
         assert np.all(g.trials == 10)
-        assert g.y0.min() == -1.5 and g.y0.max() == 1.5
+        assert g.y0.min() == -1.5
+        assert g.y0.max() == 1.5
         means[strategy] = g.rate.mean(axis=(1, 2))
         assert np.all(np.diff(means[strategy]) < 0), means      # worse with wind
     assert np.all(means[Strategy.TSLS] > means[Strategy.DLS])
     e = m.estimate(Strategy.TSLS, 0.0, 2.0, 10 / 3.6)
     assert e.trials == 10
-    assert e.low is not None and e.high is not None and e.probability is not None
+    assert e.low is not None
+    assert e.high is not None
+    assert e.probability is not None
     assert 0.0 <= e.low <= e.probability <= e.high <= 1.0
     assert e.high - e.low < 0.6                                 # 10 trials, not [0, 1]
     assert not e.placeholder

@@ -195,3 +195,24 @@ async def test_stopped_mid_landing_keeps_the_full_result(tmp_path: Path, broker:
     assert saved["outcome"] == "service_stopped"
     assert [p["phase"] for p in saved["phases"]][:2] == ["ALIGN", "GATE"]
     assert "service.stopping_mid_landing" in {d["event"] for d in decisions}
+
+
+async def test_pitch_stick_flies_along_the_conductor(tmp_path: Path, broker: int) -> None:
+    """During a landing the pilot's pitch stick (RC_CHANNELS) is the along-conductor
+    velocity: centred gives none, full forward the configured maximum, forward (ArduPilot:
+    low PWM, ``pilot_rc_reversed``) — and releasing it stops the along-cable motion."""
+    async with flying(tmp_path) as (fcu, svc):
+        c = svc.settings.control
+        await landing(svc)
+        await wait_for(lambda: len(fcu.setpoints) > 5, 2.0, "setpoints streaming")
+        # body x ≈ along the conductor (the yaw error, < 0.01 rad here, mixes in a little y)
+        assert all(abs(s.vel[0]) < 0.02 for s in fcu.setpoints[-5:])
+        fcu.rc_pitch_us = c.pilot_rc_trim_us - c.pilot_rc_span_us       # full forward
+        t = fcu.now()
+        await wait_for(lambda: len(after(fcu, t + 0.3)) > 5, 3.0, "setpoints with the stick")
+        forward = c.pilot_max_along_m_s if c.pilot_rc_reversed else -c.pilot_max_along_m_s
+        assert all(abs(s.vel[0] - forward) < 0.02 for s in after(fcu, t + 0.3))
+        fcu.rc_pitch_us = c.pilot_rc_trim_us
+        t = fcu.now()
+        await wait_for(lambda: len(after(fcu, t + 0.3)) > 5, 3.0, "setpoints, stick centred")
+        assert all(abs(s.vel[0]) < 0.02 for s in after(fcu, t + 0.3))
