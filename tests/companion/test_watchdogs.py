@@ -203,27 +203,37 @@ async def test_abort_while_engaging_and_when_idle(tmp_path: Path, broker: int) -
 
 async def test_gcs_heartbeats_do_not_count(tmp_path: Path, broker: int) -> None:
     """A ground station's heartbeat (another sysid/compid, mode 0) forwarded onto the link
-    is not mistaken for a mode change, and does not keep a dead autopilot 'alive'."""
+    is not mistaken for a mode change, and does not keep a dead autopilot 'alive': with
+    only GCS heartbeats for 2 s the heartbeat watchdog hands back."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
     async with flying(tmp_path) as (fcu, svc):
         await landing(svc)
-        gcs = FakeFcu.__new__(FakeFcu)
-        from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
         mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         frame = bytes(mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                            0, 0, 0).pack(mav))
-        del gcs
+        assert fcu._writer is not None
         for _ in range(5):
-            assert fcu._writer is not None
             fcu._writer.write(frame)
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(0.05)            # a GCS's pace, not a wait for a condition
         assert svc.activity is Activity.LANDING
         fcu.send_heartbeat = False
+        t_hb = fcu.last_heartbeat_t
         for _ in range(40):                      # 2 s of GCS heartbeats only
             fcu._writer.write(frame)
             await asyncio.sleep(0.05)
         assert svc.activity is not Activity.LANDING
         assert svc.endpoint.counters["rx_foreign_heartbeat"] >= 40
+        # Until a heartbeat confirms the handback, the retries carry zero setpoints only
+        # (the mode is unknown: harmless out of GUIDED, a stop in it).
+        assert all(sp.vel == (0.0, 0.0, 0.0) and sp.yaw_rate == 0.0
+                   for sp in after(fcu, t_hb + 1.5 + 0.03))
+        fcu.send_heartbeat = True
+        t_back = fcu.now()
+        res = await finished(svc, 5.0)
+        assert res["abort_cause"] == "heartbeat_lost"
+        assert fcu.state.mode in (LOITER, BRAKE)
+        assert not after(fcu, t_back + 0.1), "setpoints after the confirmed handback"
 
 
 async def test_publisher_offline_aborts(tmp_path: Path, broker: int) -> None:
