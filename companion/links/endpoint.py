@@ -226,6 +226,11 @@ class Received(NamedTuple):
     """Every well-formed frame, from any system (for the .tlog)."""
 
 
+def _has_nan(event: Attitude | LocalPosition) -> bool:
+    values = (getattr(event, name) for name in event.__slots__)
+    return any(math.isnan(x) for v in values for x in (v if isinstance(v, tuple) else (v,)))
+
+
 def _finite(value: float, fallback: float = math.nan) -> float:
     v = float(value)
     return v if math.isfinite(v) else fallback
@@ -309,6 +314,9 @@ class MavlinkEndpoint:
                 continue
             if event is not None:
                 self.counters[f"rx_{type(event).__name__}"] += 1
+                if isinstance(event, (Attitude, LocalPosition)) and _has_nan(event):
+                    # passed on as NaN ("unknown"): the core refuses it (INVALID_INPUT)
+                    self.counters["rx_non_finite"] += 1
                 events.append(event)
         return Received(events, frames)
 

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.links.cable_pose import CablePose, CablePoseValidator, FeedLimits, Rejection
-from companion.links.endpoint import MavlinkEndpoint
+from companion.links.endpoint import Attitude, EkfStatus, LocalPosition, MavlinkEndpoint
 from sim_bridge.fcu.endpoint import FcuEndpoint
 from sim_bridge.fcu.params import ParamStore, copter_param_specs
 from sim_bridge.fcu.state import resting_snapshot
@@ -140,13 +140,26 @@ _TO_FCU = ["HEARTBEAT", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET",
 @given(chunks=st.lists(st.one_of(_message_strategy(_TO_COMPANION), st.binary(max_size=300)),
                        min_size=1, max_size=10), split=st.integers(0, 40))
 def test_companion_endpoint_never_raises(chunks: list[bytes], split: int) -> None:
-    """Hostile frames, garbage and frames split across reads: events out, no exception."""
+    """Hostile frames, garbage and frames split across reads: no exception; attitude and
+    position never carry an infinity (non-finite values become NaN, "unknown", which the
+    core refuses) and each one holding a NaN is counted; EKF variances are never NaN (a
+    NaN compares false against the start limit: non-finite ones become +inf, failing it)."""
     ep = MavlinkEndpoint(system_id=1, component_id=191, target_system=1, target_component=1)
     data = b"".join(chunks)
+    with_nan = 0
     for i, part in enumerate((data[:split], data[split:])):
         got = ep.receive(part, 10.0 + i)
-        assert isinstance(got.events, list)
         assert isinstance(got.frames, list)
+        for ev in got.events:
+            values = [getattr(ev, f.name) for f in dataclasses.fields(ev)]
+            flat = [x for v in values for x in (v if isinstance(v, tuple) else (v,))]
+            floats = [v for v in flat if isinstance(v, float)]
+            if isinstance(ev, (Attitude, LocalPosition)):
+                assert not any(math.isinf(v) for v in floats), ev
+                with_nan += any(math.isnan(v) for v in floats)
+            if isinstance(ev, EkfStatus):
+                assert not any(math.isnan(v) for v in floats), ev
+    assert ep.counters["rx_non_finite"] == with_nan
 
 
 def _demand_finite(d: Any) -> bool:
