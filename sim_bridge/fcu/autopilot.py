@@ -22,9 +22,12 @@ What is modelled, after ArduCopter 4.5 (file names are ArduCopter's):
 * GUIDED (``mode_guided.cpp``): ``MAV_CMD_NAV_TAKEOFF`` climbs at ``WPNAV_SPEED_UP`` to
   the altitude above home and holds; velocity (and pos+vel) targets time out after
   ``GUID_TIMEOUT`` (velocity zeroed, yaw-rate mode falls back to hold); position targets
-  do not time out; yaw from the target (rate or angle), else ``WP_YAW_BEHAVIOR`` (face
-  the direction of travel above 5 % of ``WPNAV_SPEED``); the pilot's yaw stick overrides
-  unless ``GUID_OPTIONS`` bit 2. Setpoints are flown only in GUIDED; a landed vehicle
+  do not time out; yaw from the target, else ``WP_YAW_BEHAVIOR`` (face the direction
+  of travel above 5 % of ``WPNAV_SPEED``): an angle wins over a rate given with it
+  (``ModeGuided::set_yaw_state_rad``: AutoYaw ``ANGLE_RATE``, the angle target moving
+  at the rate, which is also the feed-forward), a rate alone is flown as a rate; after
+  ``GUID_TIMEOUT`` both stop turning (HOLD); the pilot's yaw stick overrides unless
+  ``GUID_OPTIONS`` bit 2. Setpoints are flown only in GUIDED; a landed vehicle
   takes off on a climbing setpoint only once auto-armed (after a take-off this arming).
 * LOITER / ALT_HOLD / STABILIZE fly the pilot's sticks (RC channels): horizontal speed up
   to ``LOIT_SPEED`` in the heading frame, climb rate from the throttle around mid stick,
@@ -76,6 +79,9 @@ class _YawMode(Enum):
     HOLD = "hold"
     RATE = "rate"
     ANGLE = "angle"
+    """A fixed heading (``MAV_CMD_CONDITION_YAW``; AutoYaw ``FIXED``)."""
+    ANGLE_RATE = "angle_rate"
+    """The setpoint's heading, moving at its yaw rate (0 if none; AutoYaw ``ANGLE_RATE``)."""
     DEFAULT = "default"
 
 
@@ -351,11 +357,10 @@ class Autopilot:
         self.target = target
         self.target_t_s = t_s
         self._takeoff = None
-        if target.yaw_rate_rad_s is not None:
+        if target.yaw_rad is not None:
+            self._yaw_mode = _YawMode.ANGLE_RATE
+        elif target.yaw_rate_rad_s is not None:
             self._yaw_mode = _YawMode.RATE
-        elif target.yaw_rad is not None:
-            self._yaw_mode = _YawMode.ANGLE
-            self._yaw_target = target.yaw_rad
         else:
             self._yaw_mode = _YawMode.DEFAULT
 
@@ -444,13 +449,19 @@ class Autopilot:
             return 0.0
         if mode is _YawMode.ANGLE:
             return self._yaw_towards(snap, self._yaw_target)
+        target = self.target
+        if mode is _YawMode.ANGLE_RATE and target is not None and target.yaw_rad is not None:
+            rate = target.yaw_rate_rad_s or 0.0
+            yaw = target.yaw_rad + rate * (snap.t_s - self.target_t_s)
+            return self._yaw_towards(snap, yaw, rate)
         return 0.0
 
-    def _yaw_towards(self, snap: VehicleSnapshot, yaw_target: float) -> float:
+    def _yaw_towards(self, snap: VehicleSnapshot, yaw_target: float,
+                     feed_forward_rad_s: float = 0.0) -> float:
         slew = math.radians(self._pp("ATC_SLEW_YAW") / 100.0)
         gain = self._pp("ATC_ANG_YAW_P")
         err = _wrap(yaw_target - snap.yaw_rad)
-        return min(max(gain * err, -slew), slew)
+        return min(max(feed_forward_rad_s + gain * err, -slew), slew)
 
     def _mode_demand(self, snap: VehicleSnapshot) -> FlightDemand:
         self._descent_demanded = False
@@ -501,8 +512,8 @@ class Autopilot:
             return FlightDemand(DemandKind.POSITION, yaw_rate_rad_s=self._yaw_rate(snap, None),
                                 pos_ned_m=self._hold_pos)
         timed_out = t - self.target_t_s > self.p["GUID_TIMEOUT"]
-        if timed_out and self._yaw_mode is _YawMode.RATE:
-            self._yaw_mode = _YawMode.HOLD
+        if timed_out and self._yaw_mode in (_YawMode.RATE, _YawMode.ANGLE_RATE):
+            self._yaw_mode = _YawMode.HOLD  # mode_guided.cpp: "stop rotating"
         if target.kind is TargetKind.VELOCITY:
             vel = (0.0, 0.0, 0.0) if timed_out else target.vel_ned_m_s
             assert vel is not None

@@ -25,6 +25,9 @@ if TYPE_CHECKING:
 __all__ = ["COMMANDS", "Command", "Handler", "set_mode"]
 
 MAX_MSG_ID = 16_777_215
+"""MAVLink 2 message ids are 24 bits."""
+MAX_INTERVAL_MSG_ID = 65_535
+"""MESSAGE_INTERVAL.message_id is a uint16: larger ids cannot be answered."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,12 +55,16 @@ def cmd_arm_disarm(fcu: FcuEndpoint, link: Link, cmd: Command) -> int:
 
 
 def set_mode(fcu: FcuEndpoint, base_mode: float, custom_mode: float) -> int:
+    """DO_SET_MODE and SET_MODE (``GCS_MAVLINK::_set_mode_common``): only custom modes;
+    a base mode without ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` is DENIED (invalid
+    parameters; the safety-switch form, base mode 128, is not modelled and DENIED too),
+    a mode the vehicle will not enter is FAILED."""
     if not (math.isfinite(base_mode) and math.isfinite(custom_mode)):
         return MavResult.DENIED
     if custom_mode != int(custom_mode) or not 0 <= custom_mode <= 2**32 - 1:
         return MavResult.DENIED
     if not int(base_mode) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return MavResult.FAILED
+        return MavResult.DENIED
     ok = fcu.autopilot.request_mode(int(custom_mode), fcu.snapshot)
     return MavResult.ACCEPTED if ok else MavResult.FAILED
 
@@ -123,12 +130,19 @@ def cmd_set_message_interval(fcu: FcuEndpoint, link: Link, cmd: Command) -> int:
 
 
 def cmd_get_message_interval(fcu: FcuEndpoint, link: Link, cmd: Command) -> int:
+    """``GCS_MAVLINK::handle_command_get_message_interval``: MESSAGE_INTERVAL with the
+    interval (−1 when not streamed); for a message this FCU does not build, interval 0
+    and FAILED. An id above 65535 does not fit MESSAGE_INTERVAL's uint16 field: FAILED
+    with no reply (ArduPilot also sends one with the id truncated to 16 bits, which
+    answers for a different message; that is not copied)."""
     msg_id = msg_id_param(cmd.params[0])
     if msg_id is None:
         return MavResult.DENIED
+    if msg_id > MAX_INTERVAL_MSG_ID:
+        return MavResult.FAILED
     fcu._send(link, fcu.telemetry.factory.message_interval_encode(
         msg_id, link.scheduler.interval_us(msg_id)))
-    return MavResult.ACCEPTED
+    return MavResult.ACCEPTED if msg_id in link.scheduler.supported else MavResult.FAILED
 
 
 def cmd_request_message(fcu: FcuEndpoint, link: Link, cmd: Command) -> int:

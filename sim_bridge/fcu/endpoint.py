@@ -26,6 +26,7 @@ station's heartbeats show up on the companion's link, as they do on a real autop
 
 from __future__ import annotations
 
+import struct
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,7 +37,7 @@ from sim_bridge.fcu.commands import COMMANDS, Command, set_mode
 from sim_bridge.fcu.guided import Rejection, decode_position_target
 from sim_bridge.fcu.modes import CopterMode
 from sim_bridge.fcu.params import ParamStore, SetOutcome
-from sim_bridge.fcu.rc import manual_control_pwm
+from sim_bridge.fcu.rc import INT16_MAX, manual_control_pwm
 from sim_bridge.fcu.state import FlightDemand, VehicleSnapshot, resting_snapshot
 from sim_bridge.fcu.streams import SR_STREAM_IDS, Scheduler
 from sim_bridge.fcu.telemetry import GeoOrigin, Telemetry, WindEstimate
@@ -50,6 +51,10 @@ COMPONENT_ID = 1
 FTP_ACK = 128
 FTP_NAK = 129
 FTP_ERR_UNKNOWN_COMMAND = 7
+
+_HANDLER_ERRORS = (ValueError, TypeError, OverflowError, KeyError, struct.error)
+"""What a handler may raise on input no validator foresaw (``struct.error``: pymavlink
+encoding a reply field out of its range)."""
 
 
 @dataclass(slots=True, eq=False)
@@ -201,12 +206,15 @@ class FcuEndpoint:
                 continue
             try:
                 handler(link, msg)
-            except (ValueError, TypeError, OverflowError, KeyError) as exc:
+            except _HANDLER_ERRORS as exc:
                 # a field no validator foresaw; refuse the message, keep the link
                 self.counters["msg_handler_error"] += 1
-                self.events.append(Event("fcu.input_error", self.snapshot.t_s,
-                                         {"msg": msg.get_type(), "error": repr(exc)}))
+                self._input_error(msg.get_type(), exc)
         self._flush_autopilot()
+
+    def _input_error(self, what: str, exc: Exception) -> None:
+        self.events.append(Event("fcu.input_error", self.snapshot.t_s,
+                                 {"msg": what, "error": repr(exc)}))
 
     def _route(self, link: Link, msg: Any, src: tuple[int, int]) -> None:
         if src == (SYSTEM_ID, COMPONENT_ID) or len(self.links) < 2:
@@ -335,7 +343,13 @@ class FcuEndpoint:
             self.counters["cmd_unsupported"] += 1
             result = MavResult.UNSUPPORTED
         else:
-            result = handler(self, link, cmd)
+            try:
+                result = handler(self, link, cmd)
+            except _HANDLER_ERRORS as exc:
+                # e.g. a reply field overflow: refuse the command, still ACK it
+                self.counters["cmd_handler_error"] += 1
+                self._input_error(f"COMMAND:{cmd.command}", exc)
+                result = MavResult.FAILED
             if result != MavResult.ACCEPTED:
                 self.counters[f"cmd_{cmd.command}_result_{result}"] += 1
         self._ack(link, cmd.command, result, cmd.src)
@@ -393,9 +407,16 @@ class FcuEndpoint:
         if not self._from_gcs(msg):
             self.counters["rc_not_from_gcs"] += 1
             return
+        # GCS_MAVLINK_Copter::handle_manual_control_axes: a negative z drops the whole
+        # message ("Copter doesn't do negative thrust"); then every axis is overridden,
+        # INT16_MAX releasing it (rc.manual_control_pwm). ArduPilot does not range-check
+        # the other values; here anything outside the normalised range is refused.
         x, y, z, r = int(msg.x), int(msg.y), int(msg.z), int(msg.r)
-        in_range = (all(-1000 <= v <= 1000 or v == 32767 for v in (x, y, r))
-                    and (0 <= z <= 1000 or z == 32767))
+        if z < 0:
+            self.counters["manual_control_negative_z"] += 1
+            return
+        in_range = (all(-1000 <= v <= 1000 or v == INT16_MAX for v in (x, y, r))
+                    and (z <= 1000 or z == INT16_MAX))
         if not in_range:
             self.counters["manual_control_out_of_range"] += 1
             return
@@ -405,10 +426,9 @@ class FcuEndpoint:
                 ("RCMAP_ROLL", y, 1000, 2000, False), ("RCMAP_PITCH", x, 1000, 2000, True),
                 ("RCMAP_THROTTLE", z, 0, 1000, False), ("RCMAP_YAW", r, 1000, 2000, False)):
             ch = rc.channel(rcmap)
-            pwm = manual_control_pwm(value, offset, scaler, self.params[f"RC{ch}_MIN"],
-                                     self.params[f"RC{ch}_MAX"], reversed_=rev)
-            if pwm is not None:
-                rc.set_override(ch, pwm, t)
+            rc.set_override(ch, manual_control_pwm(
+                value, offset, scaler, self.params[f"RC{ch}_MIN"], self.params[f"RC{ch}_MAX"],
+                reversed_=rev), t)
 
     def _on_request_data_stream(self, link: Link, msg: Any) -> None:
         if not self._for_us(msg):

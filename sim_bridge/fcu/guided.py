@@ -8,11 +8,17 @@ ArduCopter's rules (``GCS_MAVLINK_Copter::handle_message_set_position_target_loc
   current *heading only* (no roll or pitch); the yaw angle is relative in the body frames.
   Any other frame stops the vehicle.
 * ``type_mask`` bits say what to IGNORE; a group (position bits 0-2, velocity 3-5,
-  acceleration 6-8) counts as ignored if ANY of its bits is set. Force (bit 9) is refused.
+  acceleration 6-8) counts as ignored if ANY of its bits is set. Force (bit 9) stops the
+  vehicle only when the acceleration is used (force inputs are not supported); with the
+  acceleration ignored the bit is meaningless and the message is flown as usual.
   Yaw (bit 10) and yaw rate (bit 11): with both ignored the vehicle falls back to its
-  default yaw (``WP_YAW_BEHAVIOR``). Mask 1479 = velocity + yaw rate.
-* Position + velocity, velocity only, or position only are flown; anything else (yaw
-  only, nothing) stops the vehicle.
+  default yaw (``WP_YAW_BEHAVIOR``); with both used the angle wins (the autopilot's
+  ``guided_setpoint``); in the body frames a yaw angle is relative and any yaw rate given
+  with it is dropped (``ModeGuided::set_yaw_state_rad`` → ``set_fixed_yaw_rad``). Mask
+  1479 = velocity + yaw rate.
+* Position + velocity (acceleration optional), velocity (+ acceleration), position only
+  are flown; position + acceleration without velocity, yaw only or nothing stop the
+  vehicle (the final ``else`` → ``mode_guided.init(true)``).
 
 Boundary validation here: every used field finite, velocity components within ±1000 m/s
 (ArduPilot's own limit), positions within ±100 km, yaw rate within ±20 rad/s. A rejected
@@ -109,12 +115,14 @@ def decode_position_target(frame: int, type_mask: int, pos: tuple[float, float, 
     pos_ignore = bool(type_mask & MASK_POS)
     vel_ignore = bool(type_mask & MASK_VEL)
     acc_ignore = bool(type_mask & MASK_ACC)
-    if type_mask & MASK_FORCE:
+    if type_mask & MASK_FORCE and not acc_ignore:
         return Rejection.FORCE
     yaw_ignore = bool(type_mask & MASK_YAW)
     yaw_rate_ignore = bool(type_mask & MASK_YAW_RATE)
     if pos_ignore and vel_ignore:
         return Rejection.ACCEL_ONLY if not acc_ignore else Rejection.MASK
+    if not pos_ignore and vel_ignore and not acc_ignore:
+        return Rejection.MASK  # position + acceleration: no ArduPilot branch flies it
     body = frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
     c, s = math.cos(yaw_now_rad), math.sin(yaw_now_rad)
 
@@ -151,7 +159,7 @@ def decode_position_target(frame: int, type_mask: int, pos: tuple[float, float, 
         yaw_abs = yaw + yaw_now_rad if body else yaw
         yaw_abs = math.remainder(yaw_abs, 2.0 * math.pi)
     rate = None
-    if not yaw_rate_ignore:
+    if not yaw_rate_ignore and not (body and yaw_abs is not None):
         if not math.isfinite(yaw_rate):
             return Rejection.NOT_FINITE
         if abs(yaw_rate) > MAX_YAW_RATE_RAD_S:

@@ -2,7 +2,8 @@
 
 Without a transmitter the channels sit where ArduPilot SITL leaves them: 1500 µs,
 throttle at 1000 µs. ``RC_CHANNELS_OVERRIDE`` and ``MANUAL_CONTROL`` (from the system id
-``SYSID_MYGCS`` only, as ArduPilot) override channels; an override expires
+``SYSID_MYGCS`` only, as ArduPilot) override channels (a MANUAL_CONTROL axis at
+INT16_MAX releases its channel; 0 is a stick position); an override expires
 ``RC_OVERRIDE_TIME`` seconds after its last refresh and the channel returns to the
 radio. Normalisation follows ``RC_Channel::norm_input_dz`` (roll, pitch, yaw in [−1, 1]
 with the channel's dead zone) and ``get_pilot_desired_climb_rate`` (throttle around mid
@@ -18,10 +19,11 @@ from typing import NamedTuple
 
 from sim_bridge.fcu.params import ParamStore
 
-__all__ = ["N_CHANNELS", "RcInput", "Sticks", "manual_control_pwm"]
+__all__ = ["INT16_MAX", "N_CHANNELS", "RcInput", "Sticks", "manual_control_pwm"]
 
 N_CHANNELS = 16
 UINT16_MAX = 65535
+INT16_MAX = 32767
 SWITCH_DEBOUNCE_S = 0.2
 
 
@@ -63,14 +65,19 @@ def switch_position(pwm: int) -> int | None:
 
 
 def manual_control_pwm(value: int, offset: int, scaler: int, lo: float, hi: float,
-                       *, reversed_: bool = False) -> int | None:
-    """``GCS_MAVLINK::manual_override`` mapping: None = leave, 0 = release, else PWM."""
-    if value == 32767:  # INT16_MAX: field unused
-        return None
-    if value == 0:
+                       *, reversed_: bool = False) -> int:
+    """``GCS_MAVLINK::manual_override``: the override for one MANUAL_CONTROL axis.
+
+    INT16_MAX ("axis invalid") gives 0, which releases the channel back to the radio;
+    any other value, 0 included, is a stick position: ``lo + (hi − lo)·(v + offset) /
+    scaler`` µs, truncated as ArduPilot's int16 assignment does (so 0 is mid stick for
+    roll, pitch and yaw, offset 1000 / scaler 2000, and the bottom for the throttle,
+    offset 0 / scaler 1000).
+    """
+    if value == INT16_MAX:
         return 0
     v = -value if reversed_ else value
-    return round(lo + (hi - lo) * (v + offset) / scaler)
+    return math.trunc(lo + (hi - lo) * (v + offset) / scaler)
 
 
 class RcInput:

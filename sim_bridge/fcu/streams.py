@@ -14,10 +14,14 @@ from collections.abc import Iterable
 
 from sim_bridge.fcu.wire import mavlink as mav
 
-__all__ = ["DEFAULT_INTERVALS_S", "MAX_RATE_HZ", "STREAM_GROUPS", "Scheduler"]
+__all__ = ["DEFAULT_INTERVALS_S", "MAX_INTERVAL_S", "MAX_RATE_HZ", "STREAM_GROUPS",
+           "Scheduler"]
 
 MAX_RATE_HZ = 400.0
 """Fastest stream rate (the 400 Hz loop); the world step may cap it further."""
+
+MAX_INTERVAL_S = 60.0
+"""Slowest stream interval (ArduPilot caps SET_MESSAGE_INTERVAL at 60 s)."""
 
 MAX_STREAM_RATE_HZ = 50.0
 """``SRx_*`` stream rates are limited to 50 Hz."""
@@ -76,7 +80,7 @@ class Scheduler:
             self._interval.pop(msg_id, None)
             self._next.pop(msg_id, None)
             return True
-        interval = max(float(interval_s), 1.0 / MAX_RATE_HZ)
+        interval = min(max(float(interval_s), 1.0 / MAX_RATE_HZ), MAX_INTERVAL_S)
         self._interval[msg_id] = interval
         self._next[msg_id] = t_s
         return True

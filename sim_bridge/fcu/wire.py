@@ -95,8 +95,8 @@ class Codec:
 
     def encode(self, msg: Any) -> bytes:
         """Pack ``msg`` as MAVLink 2 with this link's next sequence number."""
+        data = bytes(msg.pack(self.mav))  # struct.error if a field is out of range
         self.counters["tx_messages"] += 1
-        data = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() uses it, send() would bump it
         return data
 

@@ -141,6 +141,23 @@ def test_guided_velocity_times_out() -> None:
     assert d.yaw_rate_rad_s == 0.0
 
 
+def test_yaw_angle_wins_over_a_yaw_rate_given_with_it() -> None:
+    """Yaw angle and yaw rate both used: ArduPilot flies the angle (AutoYaw ANGLE_RATE),
+    the rate only moving the angle target; not the rate alone."""
+    ap = flying_guided()
+    air = {"pos_ned_m": (0.0, 0.0, -2.0), "on_ground": False}
+    ap.guided_setpoint(GuidedTarget(TargetKind.VELOCITY, None, (0.0, 0.0, 0.0), -1.0, 0.3),
+                       5.0)
+    d = ap.update(snap(5.0, yaw_rad=0.0, **air))
+    assert d.yaw_rate_rad_s < 0.0  # towards −1 rad, against the +0.3 rad/s rate
+    # at the (moving) angle target the demand is the rate itself, as a feed-forward
+    d = ap.update(snap(7.0, yaw_rad=-1.0 + 0.3 * 2.0, **air))
+    assert d.yaw_rate_rad_s == pytest.approx(0.3)
+    # GUID_TIMEOUT: stop rotating (mode_guided.cpp sets ANGLE_RATE to HOLD)
+    d = ap.update(snap(8.1, yaw_rad=-0.1, **air))
+    assert d.yaw_rate_rad_s == 0.0
+
+
 def test_position_targets_do_not_time_out() -> None:
     """A position target is held long after GUID_TIMEOUT (ArduPilot)."""
     ap = flying_guided()

@@ -23,6 +23,7 @@ import pytest
 
 from sim_bridge.fcu.modes import CopterMode
 from sim_bridge.fcu.params import SR_GROUPS
+from sim_bridge.fcu.wire import mavlink as mav
 from tests.companion.conftest import free_port as _free_port
 from tests.sim_bridge.conftest import running_sim
 
@@ -174,20 +175,20 @@ async def test_pymavlink_downloads_all_parameters(monkeypatch: pytest.MonkeyPatc
     async with running_sim(lockstep=False) as sim:
         port = sim.tcp_ports[0]
 
-        def fetch() -> dict[str, float]:
+        def fetch() -> dict[str, tuple[float, int]]:
             conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255,
                                               dialect="ardupilotmega")
             try:
                 if conn.wait_heartbeat(timeout=10) is None:
                     raise AssertionError("no heartbeat")
                 conn.param_fetch_all()
-                got: dict[str, float] = {}
+                got: dict[str, tuple[float, int]] = {}
                 count = None
                 while count is None or len(got) < count:
                     msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
                     if msg is None:
                         raise AssertionError(f"parameter download stalled at {len(got)}")
-                    got[msg.param_id] = msg.param_value
+                    got[msg.param_id] = (msg.param_value, msg.param_type)
                     count = msg.param_count
                 return got
             finally:
@@ -196,5 +197,7 @@ async def test_pymavlink_downloads_all_parameters(monkeypatch: pytest.MonkeyPatc
         params = await asyncio.wait_for(asyncio.to_thread(fetch), timeout=30)
         store = sim.world.params
         assert set(params) == set(store.names)
-        for name, value in params.items():
+        for name, (value, param_type) in params.items():
             assert value == pytest.approx(store[name], rel=1e-6, abs=1e-6), name
+            assert param_type == int(store.spec(name).type), name
+        assert {t for _, t in params.values()} > {mav.MAV_PARAM_TYPE_REAL32}  # not all one

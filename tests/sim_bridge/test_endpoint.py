@@ -11,48 +11,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sim_bridge.fcu.autopilot import MavResult
-from sim_bridge.fcu.endpoint import FcuEndpoint, Link
 from sim_bridge.fcu.modes import CopterMode
-from sim_bridge.fcu.params import ParamStore, copter_param_specs
 from sim_bridge.fcu.state import resting_snapshot
 from sim_bridge.fcu.wire import Codec
 from sim_bridge.fcu.wire import mavlink as mav
-
-
-class Bench:
-    """An endpoint, one link, and a peer codec (sysid 255 GCS by default)."""
-
-    def __init__(self, sysid: int = 255, compid: int = 190, **params: float) -> None:
-        self.fcu = FcuEndpoint(ParamStore(copter_param_specs(), params))
-        self.link: Link = self.fcu.open_link("test")
-        self.peer = Codec(sysid, compid)
-        self.f = self.peer.mav
-        self.t = 0.0
-        self.inbox: list[Any] = []
-
-    def tick(self, seconds: float, dt: float = 0.01) -> None:
-        for _ in range(round(seconds / dt)):
-            self.t += dt
-            self.fcu.tick(dataclasses.replace(resting_snapshot(self.t), t_s=self.t))
-        self.pump()
-
-    def send(self, msg: Any) -> list[Any]:
-        self.fcu.receive(self.link, self.peer.encode(msg))
-        return self.pump()
-
-    def pump(self) -> list[Any]:
-        got = self.peer.decode(self.fcu.data_to_send(self.link))
-        self.inbox.extend(got)
-        return got
-
-    def command(self, cmd: int, *p: float, target: int = 1) -> int | None:
-        params = [float(v) for v in p] + [0.0] * (7 - len(p))
-        acks = [m for m in self.send(self.f.command_long_encode(target, 1, cmd, 0, *params))
-                if m.get_type() == "COMMAND_ACK" and m.command == cmd]
-        return int(acks[-1].result) if acks else None
-
-    def of_type(self, kind: str) -> list[Any]:
-        return [m for m in self.inbox if m.get_type() == kind]
+from tests.sim_bridge.mavbench import Bench
 
 
 def test_heartbeat_1hz_and_nothing_else_until_asked() -> None:
@@ -129,7 +92,17 @@ def test_mode_change_by_command_and_set_mode_heartbeat_at_once() -> None:
     assert any(m.get_type() == "HEARTBEAT" and m.custom_mode == CopterMode.LOITER for m in got)
     assert b.command(mav.MAV_CMD_DO_SET_MODE, 1, 99) == MavResult.FAILED
     assert b.command(mav.MAV_CMD_DO_SET_MODE, 1, math.nan) == MavResult.DENIED
-    assert b.command(mav.MAV_CMD_DO_SET_MODE, 0, 4) == MavResult.FAILED
+
+
+def test_set_mode_without_custom_mode_flag_is_denied() -> None:
+    """No MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: DENIED, as ``GCS_MAVLINK::_set_mode_common``
+    ("command is invalid"), by command and by SET_MODE; the mode stays."""
+    b = Bench()
+    b.tick(3.0)
+    assert b.command(mav.MAV_CMD_DO_SET_MODE, 0, CopterMode.GUIDED) == MavResult.DENIED
+    got = b.send(b.f.set_mode_encode(1, mav.MAV_MODE_FLAG_SAFETY_ARMED, CopterMode.GUIDED))
+    assert [m.result for m in got if m.get_type() == "COMMAND_ACK"] == [MavResult.DENIED]
+    assert b.fcu.autopilot.mode is CopterMode.STABILIZE
 
 
 def test_arm_refusal_reason_goes_out_as_statustext() -> None:
@@ -243,6 +216,29 @@ def test_manual_control_maps_like_ardupilot() -> None:
     assert rc.pwm(3, b.t) == 1500
     b.send(b.f.manual_control_encode(1, 0, 0, 2000, 0, 0))
     assert b.fcu.counters["manual_control_out_of_range"] == 1
+
+
+def test_manual_control_zero_is_a_stick_position_and_int16_max_releases() -> None:
+    """``GCS_MAVLINK::manual_override``: 0 is mid stick (roll, pitch, yaw) and the bottom
+    (throttle), overriding the channel; INT16_MAX releases the channel to the radio."""
+    lopsided = {f"RC{ch}_MIN": 1000 for ch in (1, 2, 4)}  # mid stick 1450, radio 1500
+    b = Bench(**lopsided)
+    rc = b.fcu.autopilot.rc
+    b.send(b.f.manual_control_encode(1, 0, 0, 0, 0, 0))
+    assert [rc.pwm(ch, b.t) for ch in (1, 2, 3, 4)] == [1450, 1450, 1100, 1450]
+    b.send(b.f.manual_control_encode(1, -1000, 1000, 1000, -1000, 0))
+    assert [rc.pwm(ch, b.t) for ch in (1, 2, 3, 4)] == [1900, 1900, 1900, 1000]
+    b.send(b.f.manual_control_encode(1, 32767, 32767, 32767, 32767, 0))
+    assert [rc.pwm(ch, b.t) for ch in (1, 2, 3, 4)] == [1500, 1500, 1000, 1500]
+
+
+def test_manual_control_negative_throttle_drops_the_message() -> None:
+    """Copter ignores a MANUAL_CONTROL with z < 0 entirely ("no negative thrust")."""
+    b = Bench()
+    rc = b.fcu.autopilot.rc
+    b.send(b.f.manual_control_encode(1, 1000, 1000, -1, 1000, 0))
+    assert [rc.pwm(ch, b.t) for ch in (1, 2, 3, 4)] == [1500, 1500, 1000, 1500]
+    assert b.fcu.counters["manual_control_negative_z"] == 1
 
 
 def test_velocity_setpoint_only_in_guided() -> None:

@@ -46,6 +46,30 @@ async def test_tcp_client_gets_heartbeats_and_acks() -> None:
             await peer.close()
 
 
+async def test_unanswerable_message_interval_request_keeps_the_tcp_link() -> None:
+    """GET_MESSAGE_INTERVAL for an id above 65535 (and after a 3e9 µs SET) is ACKed over
+    TCP and the connection stays up for the next command."""
+    async with running_sim() as sim:
+        peer = await MavPeer.tcp(sim.tcp_ports[0])
+        try:
+            await _settle(sim, peer)
+            peer.command(mav.MAV_CMD_GET_MESSAGE_INTERVAL, 70_000)
+            assert await peer.ack(mav.MAV_CMD_GET_MESSAGE_INTERVAL) == MavResult.FAILED
+            peer.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, 3e9)
+            assert await peer.ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL) == MavResult.ACCEPTED
+            since = len(peer.received)
+            peer.command(mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE)
+            assert await peer.ack(mav.MAV_CMD_GET_MESSAGE_INTERVAL,
+                                  since=since) == MavResult.ACCEPTED
+            reply = await peer.expect("MESSAGE_INTERVAL", since=since)
+            assert reply.interval_us == 60_000_000
+            peer.command(31337)
+            assert await peer.ack(31337) == MavResult.UNSUPPORTED
+            assert len(sim.world.fcu.links) == 1
+        finally:
+            await peer.close()
+
+
 async def test_several_clients_have_their_own_intervals() -> None:
     """Two TCP clients at once; one asks for ATTITUDE at 50 Hz, the other gets none."""
     async with running_sim() as sim:
