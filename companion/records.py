@@ -63,7 +63,9 @@ class AttemptRecord:
     started_wall_s: float
     strategy: str
     frames: list[bytes] = field(default_factory=list)
-    lines: list[str] = field(default_factory=list)
+    lines: list[str | dict[str, Any]] = field(default_factory=list)
+    """Decision lines (serialised when made) and tick fields (serialised by the writer
+    thread, off the control loop)."""
     result: dict[str, Any] | None = None
 
 
@@ -78,6 +80,10 @@ class RecordSummary:
     outcome: str | None
     success: bool | None
     active: bool
+
+
+_Work = tuple[AttemptRecord, list[bytes], list[str | dict[str, Any]], dict[str, Any] | None]
+"""One record's pending frames, lines and result, handed to the writer thread."""
 
 
 class FlightRecorder:
@@ -140,7 +146,7 @@ class FlightRecorder:
     def tick(self, fields: dict[str, Any]) -> None:
         """A tick line in the active record."""
         if self.active is not None:
-            self.active.lines.append(_line({"event": "tick", **fields}))
+            self.active.lines.append({"event": "tick", **fields})   # fresh values only
 
     def finish(self, result: dict[str, Any]) -> None:
         """Close the active record with its result (written at the next flush)."""
@@ -159,7 +165,7 @@ class FlightRecorder:
 
     # ---- writing (worker thread) ---------------------------------------------------------
 
-    def _take(self) -> list[tuple[AttemptRecord, list[bytes], list[str], dict[str, Any] | None]]:
+    def _take(self) -> list[_Work]:
         work = []
         for rec in [*self._closing, *([self.active] if self.active else [])]:
             frames, lines = rec.frames, rec.lines
@@ -169,8 +175,7 @@ class FlightRecorder:
         return work
 
     @staticmethod
-    def _write(work: list[tuple[AttemptRecord, list[bytes], list[str],
-                                dict[str, Any] | None]]) -> None:
+    def _write(work: list[_Work]) -> None:
         for rec, frames, lines, result in work:
             rec.path.mkdir(parents=True, exist_ok=True)
             if frames:
@@ -178,7 +183,7 @@ class FlightRecorder:
                     f.write(b"".join(frames))
             if lines:
                 with (rec.path / "decisions.jsonl").open("a", encoding="utf-8") as f:
-                    f.write("".join(lines))
+                    f.write("".join(x if isinstance(x, str) else _line(x) for x in lines))
             if result is not None:
                 tmp = rec.path / "result.json.tmp"
                 tmp.write_text(json.dumps(jsonable(result), indent=2, allow_nan=False) + "\n",
