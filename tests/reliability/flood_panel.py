@@ -1,6 +1,7 @@
 """Flood the pilot panel from another process: ``python -m tests.reliability.flood_panel
 BASE_URL COOKIE SECONDS THREADS`` hammers GET /api/state, /healthz and /api/records as
-fast as the panel answers; prints {"requests": n, "errors": n} at the end."""
+fast as the panel answers; prints {"requests": n, "ok": n (200 answers), "errors": n
+(transport errors), "status": {code: n}} at the end."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import httpx2 as httpx
 
 
 def main(base: str, cookie: str, seconds: float, threads: int) -> None:
-    counts = {"requests": 0, "errors": 0}
+    counts = {"requests": 0, "ok": 0, "errors": 0}
+    status: dict[int, int] = {}
     lock = threading.Lock()
     stop = time.monotonic() + seconds
 
@@ -23,21 +25,24 @@ def main(base: str, cookie: str, seconds: float, threads: int) -> None:
                           timeout=2.0) as c:
             i = k
             while time.monotonic() < stop:
+                code: int | None
                 try:
-                    c.get(paths[i % len(paths)])
-                    ok = True
+                    code = c.get(paths[i % len(paths)]).status_code
                 except httpx.HTTPError:
-                    ok = False
+                    code = None
                 i += 1
                 with lock:
                     counts["requests"] += 1
-                    counts["errors"] += not ok
+                    counts["ok"] += code == 200
+                    counts["errors"] += code is None
+                    if code is not None:
+                        status[code] = status.get(code, 0) + 1
     ts = [threading.Thread(target=worker, args=(k,)) for k in range(threads)]
     for t in ts:
         t.start()
     for t in ts:
         t.join()
-    print(json.dumps(counts), flush=True)
+    print(json.dumps({**counts, "status": status}), flush=True)
 
 
 if __name__ == "__main__":

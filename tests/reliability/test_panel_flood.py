@@ -104,7 +104,9 @@ async def test_panel_flood_keeps_the_control_rate(tmp_path: Path,
                     panel.kill()
                     await panel.wait()
             log.close()
-        assert counts["requests"] > 500, counts
+        assert counts["ok"] > 500, counts              # real answers, not 401s or 503s
+        assert counts["errors"] == 0, counts
+        assert set(counts["status"]) == {"200"}, counts
         (res,) = finished()
         assert res["abort_cause"] not in ("loop_overrun", "telemetry_stale"), res
         # The landing's streaming window: engaged until the last setpoint.
