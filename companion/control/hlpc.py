@@ -82,7 +82,13 @@ class HLPCParams:
     max_yaw_rate_rad_s: float = 0.5
     max_along_m_s: float = 3.0
     gain_matrix_t: np.ndarray = field(init=False, repr=False, compare=False)
-    """(9, 6) map from the kernel input rows to the command columns (derived)."""
+    """(9, 6) map from the kernel input rows to the command columns (derived; the kernel
+    uses its two-term form ``term_rows``, ``term_gains``)."""
+    term_rows: np.ndarray = field(init=False, repr=False, compare=False)
+    """(2, 6) kernel input row of each command column's two terms (derived)."""
+    term_gains: np.ndarray = field(init=False, repr=False, compare=False)
+    """(2, 6) their gains (0 for a column with one term): command column
+    c = w[rows[0, c]] · gains[0, c] + w[rows[1, c]] · gains[1, c] (derived)."""
     lo: np.ndarray = field(init=False, repr=False, compare=False)
     """(6,) lower output bounds of the command columns (derived)."""
     hi: np.ndarray = field(init=False, repr=False, compare=False)
@@ -108,9 +114,22 @@ class HLPCParams:
         lo = -hi
         lo[CMD_DN] = -self.max_climb_m_s
         kt = np.ascontiguousarray(k.T)
-        for a in (kt, hi, lo):
+        # Each column has at most two terms (P and D): elementwise products and one sum,
+        # so a trajectory's command is bit-identical whatever the batch size (a BLAS
+        # product is not: its summation order and FMA use depend on N).
+        rows = np.zeros((2, N_CMD), dtype=np.intp)
+        gains = np.zeros((2, N_CMD))
+        for c in range(N_CMD):
+            nz = np.flatnonzero(k[c])
+            if len(nz) > 2:  # pragma: no cover - the layout above has at most two
+                raise AssertionError("an HLPC command column has more than two terms")
+            rows[:len(nz), c] = nz
+            gains[:len(nz), c] = k[c, nz]
+        for a in (kt, hi, lo, rows, gains):
             a.setflags(write=False)
         object.__setattr__(self, "gain_matrix_t", kt)
+        object.__setattr__(self, "term_rows", rows)
+        object.__setattr__(self, "term_gains", gains)
         object.__setattr__(self, "hi", hi)
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "tau_s", max(self.d_filter_tau_s, 1e-9))
@@ -218,7 +237,9 @@ def hlpc_kernel(p: HLPCParams, rate_f: np.ndarray, dt_s: np.ndarray, w: np.ndarr
     np.subtract(rate_f.T, rates, out=f)
     f *= decay
     f += rates
-    cmd = np.dot(w.T, p.gain_matrix_t)
+    terms = w.T.take(p.term_rows, 1)                  # (N, 2, 6)
+    terms *= p.term_gains
+    cmd = np.add(terms[:, 0], terms[:, 1])            # = K w, the same bits for any N
     cmd *= mask
     cmd += offset
     # fmax/fmin: even an overflow of absurd finite inputs cannot leave the limits.

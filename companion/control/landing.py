@@ -4,7 +4,8 @@
 
 1. stacks the observations and computes every :class:`~companion.control.transitions.Cond`
    flag in one window test ``|value − centre| <= half`` (non-finite inputs fail their
-   FINITE_* condition, i.e. INVALID_INPUT, and are replaced by 0 for the arithmetic),
+   FINITE_* condition, a non-finite ``t_s`` TIME_FINITE, i.e. INVALID_INPUT, and are
+   replaced by 0 for the arithmetic),
 2. updates the gate timers and applies the transition table (first matching row per
    trajectory: one matrix product, see :mod:`~companion.control.transitions`),
 3. runs the HLPC with the new phase's row of the command table: loop masks and targets,
@@ -22,10 +23,12 @@ and never returns a non-finite setpoint.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import math
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from companion.control.angles import TWO_PI
 from companion.control.estimator import CableFrameState
 from companion.control.hlpc import CABLE, CMD_R, cable_to_body, heading_phasor, hlpc_kernel
 from companion.control.params import (
@@ -51,6 +54,9 @@ from companion.control.transitions import (
     Cond,
 )
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
 __all__ = ["LandingOutputs", "LandingState", "Observations", "init_state", "observations",
            "step"]
 
@@ -63,6 +69,10 @@ _FINITE_ROWS = slice(N_PHASE_ROWS + FINITE_CONDS[0], N_PHASE_ROWS + FINITE_CONDS
 _GATE_ROWS = slice(N_PHASE_ROWS + GATE_CONDS[0], N_PHASE_ROWS + GATE_CONDS[-1] + 1)
 _HELD_ROWS = slice(N_PHASE_ROWS + HELD_CONDS[0], N_PHASE_ROWS + HELD_CONDS[-1] + 1)
 _W_YAW, _W_E = 2, 8                            # rows of the HLPC work matrix
+_DEV_YAW = N_PHASE_ROWS + Cond.GATE_YAW_ERR    # the gate's yaw check in the window matrix
+_YAW_CLAMP = (2 * 2**20 + 1) * math.pi
+"""An odd multiple of π (≈ 6.6e6 rad): |yaw| beyond it (inf included) is clamped to it
+before the wrap, so it reads ≈ π off (fmod of inf would be NaN, with a warning)."""
 CLOCK_PHASE_T0, CLOCK_ENGAGED, CLOCK_LAST = range(3)
 """Columns of :attr:`LandingState.clock_s`."""
 
@@ -70,7 +80,8 @@ CLOCK_PHASE_T0, CLOCK_ENGAGED, CLOCK_LAST = range(3)
 class Observations(NamedTuple):
     """What the state machine sees, one value per trajectory: every field has shape (N,).
 
-    Floats (the first ten must be finite, else INPUT_INVALID):
+    Floats (the first ten must be finite and within ±``aborts.max_abs_input``, else
+    INVALID_INPUT):
         y_m, h_m, yaw_err_rad, x_rate_m_s, y_rate_m_s, h_rate_m_s, yaw_rate_rad_s: the
             cable-frame state (:class:`~companion.control.estimator.CableFrameState`).
         roll_rad: roll, rad.  roll_rate_rad_s: body roll rate p, rad/s.
@@ -112,8 +123,9 @@ class LandingState(NamedTuple):
         clock_s: (N, 3) times, s: entry into the current phase, engagement (tracks the
             update time while IDLE), last update (−inf before the first).
         gate_since_s: (N, G) time since which each :class:`GateCheck` has passed
-            continuously (inf while failing), s. The timers run in every phase; only GATE
-            uses them (GATE_PASSED needs every check held for ``gate.hold_s``).
+            continuously in the current phase (never earlier than its entry; inf while
+            failing), s. The timers run in every phase; only GATE uses them (GATE_PASSED
+            needs every check held for ``gate.hold_s`` inside GATE).
         abort_reason: (N,) uint8 abort :class:`Reason` that started the abort (NONE before).
         rate_f: (N, 2) the HLPC's filtered measured rates [lateral m/s, yaw rad/s].
     """
@@ -213,20 +225,30 @@ def observations(cable: CableFrameState, roll_rad, roll_rate_rad_s, *, pilot_x_m
 
 
 def step(params: LandingParams, state: LandingState, obs: Observations,
-         t_s: float | np.ndarray) -> tuple[LandingState, LandingOutputs]:
+         t_s: float | ArrayLike) -> tuple[LandingState, LandingOutputs]:
     """Advance every landing by one control tick.
 
     Args:
         params: landing parameters (thresholds, gains, gate).
         state: from :func:`init_state` or the previous call.
         obs: observations at ``t_s``, every field (N,).
-        t_s: current time, s (scalar or (N,)), monotonic.
+        t_s: current time, s (scalar or (N,), any array-like), monotonic. A non-finite time
+            is an invalid input (INVALID_INPUT in an active phase, zero setpoints) and is
+            never written into the state's clock.
 
     Returns:
         (new state, outputs). See :class:`LandingOutputs`.
     """
     p = params
-    t_col = t_s if isinstance(t_s, float | int) else np.asarray(t_s, np.float64).reshape(-1, 1)
+    t_row: float | np.ndarray
+    t_col: float | np.ndarray
+    if isinstance(t_s, float | int) and math.isfinite(t_s):       # the live loop's case
+        t_row = t_col = t_s
+        t_ok = None
+    else:
+        t_row = np.asarray(t_s, dtype=np.float64).reshape(-1)      # (1,) or (N,)
+        t_col = t_row.reshape(-1, 1)
+        t_ok = np.isfinite(t_col)
     elapsed = t_col - state.clock_s     # (N, 3): in phase, since engagement, since last step
     raw = np.array((*obs, elapsed[:, 0], elapsed[:, 1], state.strategy, state.phase),
                    dtype=np.float64)                                             # (20, N)
@@ -238,13 +260,21 @@ def step(params: LandingParams, state: LandingState, obs: Observations,
     dev = raw.take(p.window_rows, 0)
     np.subtract(dev, p.window_centre, out=dev)
     np.abs(dev, out=dev)
+    # The gate's yaw check sees the yaw error wrapped to [−π, π], as the HLPC does (fmod is
+    # exact: |ψ| <= π is left bit-for-bit as it is).
+    d = dev[_DEV_YAW]
+    np.minimum(d, _YAW_CLAMP, out=d)
+    np.fmod(d, TWO_PI, out=d)
+    np.fmin(d, TWO_PI - d, out=d)
     np.less_equal(dev, p.window_half, out=cond[:_N_WINDOWS])
     # Non-finite inputs (they trigger INVALID_INPUT) become zeros for the arithmetic below.
     np.copyto(raw[:_N_FLOAT], 0.0, where=~cond[_FINITE_ROWS])
-    # Gate timers: since when each check has passed continuously (inf: failing now).
+    # Gate timers: since when each check has passed continuously (inf: failing now). The
+    # stored times are never earlier than the phase entry (below), so in GATE the hold
+    # counts from the GATE entry at the earliest.
     gpass = cond[_GATE_ROWS]
-    since = np.where(gpass, np.fmin(state.gate_since_s.T, t_s), np.inf)
-    np.less_equal(since, t_s - p.gate.hold_s, out=cond[_HELD_ROWS])
+    since = np.where(gpass, np.fmin(state.gate_since_s.T, t_row), np.inf)
+    np.less_equal(since, t_row - p.gate.hold_s, out=cond[_HELD_ROWS])
 
     # Transition: first row with no unmet requirement = the smallest key (transitions.py).
     row = np.dot(_COEF, cond).min(0).astype(np.intp)
@@ -260,9 +290,11 @@ def step(params: LandingParams, state: LandingState, obs: Observations,
                               tbl[:, CMD_MASK], tbl[:, CMD_OFFSET])
 
     clock = state.clock_s.copy()
-    np.copyto(clock, t_col, where=flags[:, FLAG_UPD])
+    upd = flags[:, FLAG_UPD] if t_ok is None else flags[:, FLAG_UPD] & t_ok
+    np.copyto(clock, t_col, where=upd)
     phase_new = info[:, INFO_PHASE]
-    new_state = LandingState(phase_new, state.strategy, clock, since.T,
+    new_state = LandingState(phase_new, state.strategy, clock,
+                             np.maximum(since.T, clock[:, :1]),
                              np.maximum(state.abort_reason, info[:, INFO_ABORT]), rate_f)
     out = LandingOutputs(
         cable_to_body(cmd, rot), cmd[:, CMD_R], cmd[:, CABLE], phase_new,

@@ -138,6 +138,8 @@ def describe_transition(
         bad = [] if obs is None else [
             name for name in Observations._fields[:10]
             if not math.isfinite(_f(obs, name, index))]
+        if t_s is not None and not math.isfinite(t_s):
+            bad.append("t_s")
         return "abort: invalid input" + (f" (non-finite {', '.join(bad)})" if bad else "")
     if r == Reason.CAGE_STRIKE:
         return "abort: conductor touched outside the legs zone (cage strike)"

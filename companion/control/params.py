@@ -50,7 +50,9 @@ class GateParams:
     Zone and target are in the cable frame (y right of the conductor, h above it).
 
     Attributes:
-        target_y_m: lateral target of ALIGN/GATE, m. Default 0.0.
+        target_y_m: lateral target of ALIGN/GATE, m. Default 0.0. DESCEND does not use it:
+            it steers to y = 0, over the conductor, wherever the gate was (see
+            :attr:`~companion.control.phases.Phase.DESCEND`).
         target_h_m: height target of ALIGN/GATE, m. Default 1.2.
         zone_y_min_m, zone_y_max_m: lateral extent of the target zone, m. Default ±0.15.
         zone_h_min_m, zone_h_max_m: height extent of the target zone, m. Default 1.05–1.35.
@@ -64,7 +66,8 @@ class GateParams:
         hold_s: every check must have held this long, continuously, s. Default 1.0.
 
     Limits may be ``inf`` (check disabled); the zone must be finite, above the conductor and
-    contain the target.
+    contain the target. :class:`LandingParams` further requires it to lie inside the abort
+    limits (``descend_max_lateral_m``, the abort zone).
     """
 
     target_y_m: float = 0.0
@@ -143,8 +146,13 @@ class AbortParams:
         approach_timeout_s, align_timeout_s, gate_timeout_s, descend_timeout_s,
         touchdown_timeout_s: PHASE_TIMEOUT per phase, s. Defaults 40, 30, 20, 30, 10.
         attempt_timeout_s: ATTEMPT_TIMEOUT since engagement, s. Default 120.
+        max_abs_input: plausibility bound of the ten float observations, in each one's own
+            unit (m, m/s, rad, rad/s): a larger |value| is no measurement of a drone near a
+            conductor (and would overflow the arithmetic), so it counts as INVALID_INPUT
+            exactly like NaN/inf. Finite, > 0. Default 1e4.
 
-    Timeouts and limits may be ``inf`` (rule disabled); the abort zone must be finite.
+    Timeouts and limits may be ``inf`` (rule disabled); the abort zone and
+    ``max_abs_input`` must be finite.
     """
 
     max_cable_age_s: float = 0.5
@@ -159,6 +167,7 @@ class AbortParams:
     descend_timeout_s: float = 30.0
     touchdown_timeout_s: float = 10.0
     attempt_timeout_s: float = 120.0
+    max_abs_input: float = 1.0e4
 
     def __post_init__(self) -> None:
         for name in ("max_cable_age_s", "max_roll_rad", "max_roll_rate_rad_s",
@@ -170,6 +179,8 @@ class AbortParams:
                            chk.finite("abort_zone_h_m", self.abort_zone_h_m))
         object.__setattr__(self, "abort_zone_y_m",
                            chk.non_negative("abort_zone_y_m", self.abort_zone_y_m))
+        object.__setattr__(self, "max_abs_input",
+                           chk.positive("max_abs_input", self.max_abs_input))
 
 
 # Columns of the per-phase command table, for the six HLPC command columns (CMD_*): loop
@@ -183,6 +194,24 @@ INFO_PHASE, INFO_REASON, INFO_HANDBACK, INFO_ABORT = range(4)
 # (phase t0, engagement time, last update).
 FLAG_COMMANDING = 0
 FLAG_UPD = slice(1, 4)
+
+
+def _check_zone_inside_abort_limits(g: GateParams, a: AbortParams) -> None:
+    """Refuse a gate zone from which the abort rules would fire as soon as it is used: a
+    zone wider than ``descend_max_lateral_m`` passes the gate, then aborts LATERAL_LIMIT in
+    DESCEND; one reaching into the abort zone aborts ABORT_ZONE while gating."""
+    y_abs = max(abs(g.zone_y_min_m), abs(g.zone_y_max_m))
+    if y_abs > a.descend_max_lateral_m:
+        raise ParameterError(
+            f"gate zone_y_min_m/zone_y_max_m ({g.zone_y_min_m!r}, {g.zone_y_max_m!r}) must lie "
+            f"within ±aborts.descend_max_lateral_m ({a.descend_max_lateral_m!r}): the gate "
+            f"would pass where DESCEND aborts LATERAL_LIMIT")
+    if g.zone_h_min_m <= a.abort_zone_h_m and y_abs > a.abort_zone_y_m:
+        raise ParameterError(
+            f"gate zone (zone_h_min_m {g.zone_h_min_m!r}, |zone_y_min_m/zone_y_max_m| up to "
+            f"{y_abs!r}) overlaps the abort zone (aborts.abort_zone_h_m "
+            f"{a.abort_zone_h_m!r}, aborts.abort_zone_y_m {a.abort_zone_y_m!r}): it would "
+            f"abort ABORT_ZONE while gating")
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,6 +237,10 @@ class LandingParams:
         climb_out_max_s: CLIMB_OUT ends after this long in any case (blind climb), s.
             Default 6.0.
         handback_mode: mode requested in HANDBACK. Default LOITER.
+
+    The gate zone must lie inside the abort limits: within ±``aborts.descend_max_lateral_m``
+    laterally, and clear of the abort zone (not both ``zone_h_min_m <= abort_zone_h_m`` and
+    a |y| bound beyond ``abort_zone_y_m``); otherwise ParameterError names the fields.
     """
 
     hlpc: HLPCParams = field(default_factory=HLPCParams)
@@ -275,6 +308,7 @@ class LandingParams:
             raise ParameterError("climb_rate_m_s must be <= hlpc.max_climb_m_s")
         if self.safe_height_m <= self.gate.zone_h_max_m:
             raise ParameterError("safe_height_m must be above the gate zone (zone_h_max_m)")
+        _check_zone_inside_abort_limits(self.gate, self.aborts)
 
         n = len(Phase) + 1                     # last slot: out-of-range phase codes
         cmd = np.zeros((n, 2 * N_CMD))
@@ -291,6 +325,8 @@ class LandingParams:
         row(Phase.APPROACH, (1, 1, 1, 1), h_t=self.dls_target_h_m)
         row(Phase.ALIGN, (1, 1, 1, 1), y_t=g.target_y_m, h_t=g.target_h_m)
         row(Phase.GATE, (1, 1, 1, 1), y_t=g.target_y_m, h_t=g.target_h_m)
+        # DESCEND holds y = 0 (over the conductor), not the gate's target_y_m: the descent
+        # must end on the cable, and LATERAL_LIMIT is measured from it too.
         row(Phase.DESCEND, (1, 1, 0, 1), vdn=self.descend_rate_m_s)
         row(Phase.TOUCHDOWN, (0, 0, 0, 0), vdn=self.touchdown_push_m_s)
         row(Phase.CLIMB_OUT, (0, 0, 0, 0), vdn=-self.climb_rate_m_s)
@@ -324,11 +360,10 @@ class LandingParams:
             Cond.LEGS: (OBS_LEGS, 1.0, 0.5),
             Cond.STRATEGY_DLS: (OBS_STRATEGY, float(Strategy.DLS), 0.5),
         })
-        # "Finite" means physically plausible: |value| <= 1e4 (m, m/s, rad, rad/s). Larger
-        # numbers are no measurement of a drone near a conductor and would overflow the
-        # arithmetic, so they count as INVALID_INPUT exactly like NaN/inf.
-        fmax = 1.0e4
-        spec.update({c: (i, 0.0, fmax) for i, c in enumerate(FINITE_CONDS)})
+        # "Finite" means physically plausible: |value| <= aborts.max_abs_input.
+        spec.update({c: (i, 0.0, a.max_abs_input) for i, c in enumerate(FINITE_CONDS)})
+        # A NaN/inf t_s makes the time in phase non-finite (the clock never holds one).
+        spec[Cond.TIME_FINITE] = (OBS_T_PHASE, 0.0, float(np.finfo(np.float64).max))
         windows = [(OBS_PHASE, float(ph), 0.5) for ph in Phase]
         windows.append((OBS_PHASE, len(Phase) - 0.5 + _BIG_M, _BIG_M))   # out-of-range code
         windows += [spec[c] for c in WINDOW_CONDS]

@@ -32,7 +32,10 @@ class Phase(IntEnum):
     GATE = 3
     """TSLS: inside the target zone, holding; waits until every gate check has held."""
     DESCEND = 4
-    """TSLS: descend at the set rate, holding the lateral offset and the yaw."""
+    """TSLS: descend at the set rate, holding y and the yaw: the lateral loop holds the drone
+    over the conductor (y = 0, where the descent must end and from which LATERAL_LIMIT is
+    measured), not at the gate's ``target_y_m``; an off-centre gate target is corrected
+    during the descent, at most ``descend_max_lateral_m`` away."""
     TOUCHDOWN = 5
     """The conductor is in the legs zone; light downward push while contact holds."""
     LANDED = 6

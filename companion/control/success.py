@@ -154,30 +154,42 @@ def score_touchdown(td: object, tol: Tolerances | None = None) -> tuple[bool, st
     """Adapter for ``sim_bridge.touchdown``: score one duck-typed ``TouchdownState``.
 
     Reads ``part`` (its ``name`` must be ``"LEGS_ZONE"`` for the legs check), ``roll_rad``,
-    ``roll_rate_rad_s``, ``speed_m_s``, ``velocity_to_cable_rad`` (NaN at zero speed),
-    ``yaw_error_rad`` and ``yaw_rate_rad_s``. Returns (success, reason text).
+    ``roll_rate_rad_s``, ``speed_m_s`` (3-D), ``velocity_to_cable_rad`` (angle of the
+    cross-section velocity from the direction to the cable; NaN at zero speed),
+    ``yaw_error_rad``, ``yaw_rate_rad_s`` and, when present, ``cross_speed_m_s``: the
+    speed in the conductor's cross-section (body y, z), which decides, as in
+    :func:`landing_success`, whether the direction check applies (below
+    ``tol.direction_min_speed_m_s`` it passes: motion along the cable points nowhere in
+    the cross-section). Without ``cross_speed_m_s`` the 3-D speed stands in for it, an
+    upper bound: the verdict can then only be stricter than :func:`landing_success`'s.
+    Returns (success, reason text).
     """
     t = tol if tol is not None else Tolerances()
     speed = float(td.speed_m_s)  # type: ignore[attr-defined]
+    cross = float(getattr(td, "cross_speed_m_s", speed))
     res = judge(t, np.array([getattr(td.part, "name", "") == "LEGS_ZONE"]),  # type: ignore[attr-defined]
                 np.array([float(td.roll_rad)]),  # type: ignore[attr-defined]
                 np.array([float(td.roll_rate_rad_s)]),  # type: ignore[attr-defined]
                 np.array([speed]),
                 np.array([float(td.velocity_to_cable_rad)]),  # type: ignore[attr-defined]
-                np.array([speed]),
+                np.array([cross]),
                 np.array([float(td.yaw_error_rad)]),  # type: ignore[attr-defined]
                 np.array([float(td.yaw_rate_rad_s)]))  # type: ignore[attr-defined]
     return bool(res.success[0]), describe_result(res)
 
 
 def describe_result(result: SuccessResult, index: int = 0) -> str:
-    """"success" or "failed: ROLL 0.12 >= 0.08, ..." for trajectory ``index``."""
+    """"success" or "failed: ROLL 0.120 >= 0.080, VEL_DIRECTION 0.600 > 0.500, ..." for
+    trajectory ``index`` (each check's comparison as :func:`judge` fails it: ``>=`` for
+    the strict tolerances, ``>`` for VEL_DIRECTION, which passes at its limit)."""
     bad = failed_checks(result, index)
     if not bad:
         return "success"
     return "failed: " + ", ".join(
         "LEGS_ZONE (not in the legs zone)" if c == SuccessCheck.LEGS_ZONE
-        else f"{c.name} {result.value[index, c]:.3f} >= {result.limit[c]:.3f}" for c in bad)
+        else f"{c.name} {result.value[index, c]:.3f} "
+             f"{'>' if c == SuccessCheck.VEL_DIRECTION else '>='} {result.limit[c]:.3f}"
+        for c in bad)
 
 
 def failed_checks(result: SuccessResult, index: int = 0) -> tuple[SuccessCheck, ...]:

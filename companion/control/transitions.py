@@ -28,8 +28,8 @@ import numpy as np
 from companion.control.phases import Phase, Reason
 
 __all__ = ["ACTIVE", "COMPILED", "FINITE_CONDS", "FLYING", "GATE_CONDS", "HELD_CONDS",
-           "N_PHASE_ROWS", "TRANSITIONS", "WINDOW_CONDS", "CompiledTable", "Cond", "Lit",
-           "Transition", "compile_table", "no", "table_markdown"]
+           "INPUT_CONDS", "N_PHASE_ROWS", "TRANSITIONS", "WINDOW_CONDS", "CompiledTable", "Cond",
+           "Lit", "Transition", "compile_table", "no", "table_markdown"]
 
 
 class Cond(IntEnum):
@@ -37,7 +37,8 @@ class Cond(IntEnum):
 
     All but the last nine are "window" tests ``|value − centre| <= half`` on one observation
     row, evaluated together (NaN is never inside; booleans are windows around 1 or 0;
-    finiteness is ``|value| <= float max``). The last nine are the per-check gate timers.
+    FINITE_* is plausibility, ``|value| <= aborts.max_abs_input``; TIME_FINITE is
+    ``|time in phase| <= float max``). The last nine are the per-check gate timers.
     """
 
     GATE_Y_ZONE = 0
@@ -55,7 +56,7 @@ class Cond(IntEnum):
     GATE_ROLL_RATE = 6
     """|roll rate| <= gate.max_roll_rate_rad_s."""
     GATE_YAW_ERR = 7
-    """|yaw error| <= gate.max_yaw_err_rad."""
+    """|yaw error wrapped to [−π, π]| <= gate.max_yaw_err_rad (as the HLPC sees it)."""
     GATE_YAW_RATE = 8
     """|yaw rate| <= gate.max_yaw_rate_rad_s."""
     ROLL_OK = 9
@@ -103,7 +104,8 @@ class Cond(IntEnum):
     TOUCHDOWN_SETTLED = 30
     """|ḣ| <= touchdown_settled_rate_m_s (seated: no longer sinking into the slot)."""
     FINITE_Y = 31
-    """``obs.y_m`` is finite (likewise for the nine float fields below)."""
+    """``obs.y_m`` is finite and plausible, |y| <= aborts.max_abs_input (likewise for the
+    nine float fields below)."""
     FINITE_H = 32
     FINITE_YAW_ERR = 33
     FINITE_X_RATE = 34
@@ -113,16 +115,20 @@ class Cond(IntEnum):
     FINITE_ROLL = 38
     FINITE_ROLL_RATE = 39
     FINITE_PILOT_X = 40
-    HELD_Y_ZONE = 41
-    """In GATE, GATE_Y_ZONE has held continuously for gate.hold_s (likewise below)."""
-    HELD_H_ZONE = 42
-    HELD_Y_RATE = 43
-    HELD_H_RATE = 44
-    HELD_ALONG_RATE = 45
-    HELD_ROLL = 46
-    HELD_ROLL_RATE = 47
-    HELD_YAW_ERR = 48
-    HELD_YAW_RATE = 49
+    TIME_FINITE = 41
+    """The update time ``t_s`` is finite (a NaN/inf clock is an invalid input, like a NaN
+    observation)."""
+    HELD_Y_ZONE = 42
+    """In GATE, GATE_Y_ZONE has held continuously for gate.hold_s since GATE was entered
+    (likewise below)."""
+    HELD_H_ZONE = 43
+    HELD_Y_RATE = 44
+    HELD_H_RATE = 45
+    HELD_ALONG_RATE = 46
+    HELD_ROLL = 47
+    HELD_ROLL_RATE = 48
+    HELD_YAW_ERR = 49
+    HELD_YAW_RATE = 50
 
 
 WINDOW_CONDS = tuple(c for c in Cond if c < Cond.HELD_Y_ZONE)
@@ -132,7 +138,9 @@ GATE_CONDS = tuple(c for c in Cond if c <= Cond.GATE_YAW_RATE)
 HELD_CONDS = tuple(c for c in Cond if c >= Cond.HELD_Y_ZONE)
 """The gate timers (same order)."""
 FINITE_CONDS = tuple(c for c in Cond if Cond.FINITE_Y <= c <= Cond.FINITE_PILOT_X)
-"""Finiteness of the ten float observations that must be finite (INPUT_OK is all of them)."""
+"""Finiteness of the ten float observations that must be finite."""
+INPUT_CONDS = (*FINITE_CONDS, Cond.TIME_FINITE)
+"""INPUT_OK: every float observation and the update time are finite."""
 N_PHASE_ROWS = len(Phase) + 1
 """The condition matrix starts with a one-hot block of the current phase (the last row:
 an out-of-range code); Cond c is matrix row ``N_PHASE_ROWS + c``."""
@@ -177,7 +185,7 @@ def _row(sources: Phase | frozenset[Phase], when: tuple[Cond | Lit, ...], target
 
 
 C = Cond
-_INPUT_OK = FINITE_CONDS
+_INPUT_OK = INPUT_CONDS
 _ENGAGE_OK: tuple[Cond | Lit, ...] = (C.ENGAGE, *_INPUT_OK, C.CABLE_VALID, C.FRESH,
                                       no(C.CONTACT), no(C.PILOT_ABORT))
 
@@ -279,7 +287,7 @@ COMPILED = compile_table()
 def _describe(lits: tuple[Lit, ...]) -> str:
     """Literals as text, with the finiteness and gate-timer families abbreviated."""
     parts, seen = [], set(lits)
-    for family, name in ((FINITE_CONDS, "INPUT_OK"), (HELD_CONDS, "GATE_HELD")):
+    for family, name in ((INPUT_CONDS, "INPUT_OK"), (HELD_CONDS, "GATE_HELD")):
         fam = {Lit(c) for c in family}
         if fam <= seen:
             seen -= fam
@@ -292,8 +300,8 @@ def table_markdown(rows: tuple[Transition, ...] = TRANSITIONS) -> str:
     """The table as Markdown, in priority order (for docs and the panel's help page).
 
     Consecutive rows with the same sources, target and reason are shown as one line with
-    their conditions joined by "or"; INPUT_OK stands for every FINITE_* and GATE_HELD for
-    every HELD_* condition.
+    their conditions joined by "or"; INPUT_OK stands for every FINITE_* and TIME_FINITE,
+    GATE_HELD for every HELD_* condition.
     """
     lines = ["| # | from | when | to | reason |", "| --- | --- | --- | --- | --- |"]
     groups: list[list[Transition]] = []
@@ -307,7 +315,7 @@ def table_markdown(rows: tuple[Transition, ...] = TRANSITIONS) -> str:
         r = grp[0]
         src = ", ".join(p.name for p in sorted(r.sources))
         if all(len(g.when) == 1 and g.when[0] == no(g.when[0].cond) for g in grp) and {
-                g.when[0].cond for g in grp} == set(FINITE_CONDS):
+                g.when[0].cond for g in grp} == set(INPUT_CONDS):
             when = "not INPUT_OK"
         else:
             when = " or ".join(_describe(g.when) for g in grp)

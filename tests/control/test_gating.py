@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
-from companion.control import GateParams, GatingTableError
+import companion
+from companion.control import GateParams, GatingTableError, LandingParams
 from companion.control.gating import (
     GateLimits,
     GatingTable,
@@ -21,6 +23,14 @@ def _table() -> GatingTable:
                                        y_max_m=0.2, h_min_m=1.2, h_max_m=1.6),
                        limits=GateLimits(max_yaw_err_rad=0.08, hold_s=1.5),
                        source={"study": "merged_zone", "seed": 7})
+
+
+def test_shipped_table_loads_into_landing_params():
+    """companion/data/gating_table.json loads and passes every LandingParams check (its
+    zone lies inside the default abort limits)."""
+    path = Path(companion.__file__).parent / "data" / "gating_table.json"
+    gate = load_gating_table(path).to_gate_params()
+    assert LandingParams(gate=gate).gate == gate
 
 
 def test_defaults_match_gate_params():

@@ -11,6 +11,7 @@ import pytest
 from companion.control import (
     HLPCInput,
     HLPCParams,
+    HLPCState,
     HLPCTarget,
     ParameterError,
     hlpc_step,
@@ -142,3 +143,23 @@ def test_replace_revalidates():
     """dataclasses.replace runs the same validation."""
     with pytest.raises(ValueError, match="kd_y"):
         dataclasses.replace(HLPCParams(), kd_y=-1.0)
+
+
+@pytest.mark.parametrize("n", [2, 7, 64, 1000])
+def test_batch_is_bit_identical_to_singles(n):
+    """Each trajectory of a batch of N gets exactly the bits it gets alone (no BLAS product,
+    whose summation order depends on N)."""
+    rng = np.random.default_rng(n)
+    p = HLPCParams(kd_y=0.37, kd_yaw=0.13)
+    inp = HLPCInput(*(rng.uniform(-3.0, 3.0, n) for _ in range(6)))
+    target = HLPCTarget(rng.uniform(-1, 1, n), rng.uniform(0, 2, n), rng.uniform(-4, 4, n))
+    state = init_hlpc(n)._replace(rate_f=rng.uniform(-1, 1, (n, 2)), t_s=np.zeros(n))
+    t = rng.uniform(0.01, 0.1, n)
+    new, out = hlpc_step(p, state, inp, target, t)
+    for i in range(n):
+        one = slice(i, i + 1)
+        ni, oi = hlpc_step(p, HLPCState(state.rate_f[one], state.t_s[one]),
+                           HLPCInput(*(a[one] for a in inp)),
+                           HLPCTarget(*(a[one] for a in target)), t[one])
+        for a, b in zip((*new, *out), (*ni, *oi), strict=True):
+            np.testing.assert_array_equal(a[one], b)

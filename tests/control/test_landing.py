@@ -10,6 +10,8 @@ import pytest
 
 from companion.control import (
     AbortParams,
+    GateCheck,
+    GateParams,
     HandbackMode,
     LandingParams,
     Phase,
@@ -64,6 +66,24 @@ ABORT_CASES = [
      Reason.CONTACT_LOST),
     (Phase.GATE, Strategy.TSLS, IN_GATE, {**IN_GATE, "yaw_rate_rad_s": math.nan},
      Reason.INVALID_INPUT),
+    # TSLS: the abort zone while aligning and descending (it outranks LATERAL_LIMIT), roll
+    # and the cable rules while descending and gating.
+    (Phase.ALIGN, Strategy.TSLS, {"y_m": -0.6, "h_m": 1.0}, {"y_m": -0.6, "h_m": 0.5},
+     Reason.ABORT_ZONE),
+    (Phase.DESCEND, Strategy.TSLS, {"y_m": 0.2, "h_m": 0.5}, {"y_m": 0.3, "h_m": 0.5},
+     Reason.ABORT_ZONE),
+    (Phase.DESCEND, Strategy.TSLS, {"y_m": 0.0, "h_m": 0.9}, {"y_m": 0.0, "h_m": 0.9,
+                                                            "roll_rad": 0.4}, Reason.ROLL_LIMIT),
+    (Phase.DESCEND, Strategy.TSLS, {"y_m": 0.0, "h_m": 0.9},
+     {"y_m": 0.0, "h_m": 0.9, "roll_rate_rad_s": -1.2}, Reason.ROLL_RATE_LIMIT),
+    (Phase.DESCEND, Strategy.TSLS, {"y_m": 0.0, "h_m": 0.9},
+     {"y_m": 0.0, "h_m": 0.9, "cable_valid": False}, Reason.CABLE_LOST),
+    (Phase.DESCEND, Strategy.TSLS, {"y_m": 0.0, "h_m": 0.9},
+     {"y_m": 0.0, "h_m": 0.9, "cable_age_s": 0.6}, Reason.CABLE_STALE),
+    (Phase.GATE, Strategy.TSLS, {**IN_GATE, "yaw_err_rad": 0.3}, {**IN_GATE, "roll_rad": 0.5},
+     Reason.ROLL_LIMIT),
+    (Phase.GATE, Strategy.TSLS, {**IN_GATE, "yaw_err_rad": 0.3},
+     {**IN_GATE, "cable_valid": False}, Reason.CABLE_LOST),
 ]
 
 
@@ -96,13 +116,33 @@ def test_non_finite_field_aborts_with_zero_setpoint(name, bad):
     assert out.commanding[0]
 
 
-def test_phase_timeout():
-    """ALIGN longer than align_timeout_s aborts with PHASE_TIMEOUT."""
-    state = start(Phase.ALIGN, t_s=0.0)
-    _, out = step(P, state, obs(), 29.9)
-    assert _phase(out) == Phase.ALIGN
-    seq = _abort_sequence(P, state, obs(), 30.1)
+# Every phase with a timeout, with observations under which it would otherwise stay put.
+TIMEOUT_CASES = [
+    (Phase.APPROACH, Strategy.DLS, {}),
+    (Phase.ALIGN, Strategy.TSLS, {}),
+    (Phase.GATE, Strategy.TSLS, {**IN_GATE, "yaw_err_rad": 0.3}),      # gate never passes
+    (Phase.DESCEND, Strategy.TSLS, {"y_m": 0.0, "h_m": 0.9}),
+    (Phase.TOUCHDOWN, Strategy.TSLS, {**_TD, "h_rate_m_s": -0.2}),       # never settles
+]
+
+
+def test_timeout_cases_cover_every_phase_with_a_timeout():
+    """TIMEOUT_CASES lists exactly the phases whose PHASE_TIMEOUT is finite."""
+    assert {c[0] for c in TIMEOUT_CASES} == {
+        ph for ph in Phase if math.isfinite(P.phase_timeout_s(ph))}
+
+
+@pytest.mark.parametrize(("phase", "strategy", "quiet"), TIMEOUT_CASES,
+                         ids=[c[0].name for c in TIMEOUT_CASES])
+def test_phase_timeout(phase, strategy, quiet):
+    """Longer than the phase's timeout in it aborts with PHASE_TIMEOUT, then hands back."""
+    limit = P.phase_timeout_s(phase)
+    state = start(phase, strategy, t_s=0.0)
+    _, out = step(P, state, obs(**quiet), limit - 0.1)
+    assert (_phase(out), _reason(out)) == (phase, Reason.NONE)
+    seq = _abort_sequence(P, state, obs(**quiet), limit + 0.1)
     assert (_phase(seq[0][1]), _reason(seq[0][1])) == (Phase.ABORT, Reason.PHASE_TIMEOUT)
+    assert int(seq[2][0].abort_reason[0]) == Reason.PHASE_TIMEOUT
     assert _phase(seq[2][1]) == Phase.HANDBACK
 
 
@@ -117,11 +157,89 @@ def test_attempt_timeout():
 
 
 def test_invalid_phase_code_aborts():
-    """An out-of-range phase code goes to ABORT with INVALID_STATE, never falls through."""
+    """An out-of-range phase code goes to ABORT with INVALID_STATE, never falls through,
+    then climbs out and hands back with INVALID_STATE latched."""
     state = start(Phase.ALIGN)._replace(phase=np.array([200], dtype=np.uint8))
-    _, out = step(P, state, obs(), 0.0)
-    assert (_phase(out), _reason(out)) == (Phase.ABORT, Reason.INVALID_STATE)
-    assert np.all(out.vel_body_m_s == 0.0)
+    (s1, o1), (_s2, o2), (s3, o3) = _abort_sequence(P, state, obs(), 0.0)
+    assert (_phase(o1), _reason(o1)) == (Phase.ABORT, Reason.INVALID_STATE)
+    assert np.all(o1.vel_body_m_s == 0.0)
+    assert o1.yaw_rate_rad_s[0] == 0.0
+    assert o1.commanding[0]
+    assert int(s1.abort_reason[0]) == Reason.INVALID_STATE
+    assert (_phase(o2), _reason(o2)) == (Phase.CLIMB_OUT, Reason.CLIMB_OUT_STARTED)
+    np.testing.assert_allclose(o2.vel_body_m_s[0], [0.0, 0.0, -P.climb_rate_m_s])
+    assert (_phase(o3), _reason(o3)) == (Phase.HANDBACK, Reason.SAFE_HEIGHT_REACHED)
+    assert int(s3.abort_reason[0]) == Reason.INVALID_STATE
+    assert o3.handback_mode[0] == HandbackMode.LOITER
+    assert not o3.commanding[0]
+
+
+class TestTime:
+    @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+    @pytest.mark.parametrize(("phase", "strategy", "quiet"), TIMEOUT_CASES,
+                             ids=[c[0].name for c in TIMEOUT_CASES])
+    def test_non_finite_time_is_invalid_input(self, phase, strategy, quiet, bad):
+        """A NaN/inf t_s aborts INVALID_INPUT (not PHASE_TIMEOUT) with zero setpoints, and
+        the clock keeps its finite times."""
+        state, _ = step(P, start(phase, strategy, t_s=0.0), obs(**quiet), 1.0)
+        new, out = step(P, state, obs(**quiet), bad)
+        assert (_phase(out), _reason(out)) == (Phase.ABORT, Reason.INVALID_INPUT)
+        assert np.all(out.vel_body_m_s == 0.0)
+        assert out.yaw_rate_rad_s[0] == 0.0
+        np.testing.assert_array_equal(new.clock_s, state.clock_s)
+        assert not np.isnan(new.gate_since_s).any()
+
+    def test_non_finite_time_per_trajectory(self):
+        """With an (N,) t_s only the trajectory whose time is NaN aborts."""
+        state = start(Phase.ALIGN, n=3)
+        new, out = step(P, state, obs(3), np.array([0.5, math.nan, 0.5]))
+        assert [Phase(int(v)) for v in out.phase] == [Phase.ALIGN, Phase.ABORT, Phase.ALIGN]
+        assert Reason(int(out.reason[1])) == Reason.INVALID_INPUT
+        np.testing.assert_array_equal(new.clock_s[1], state.clock_s[1])
+        assert new.t_s.tolist()[::2] == [0.5, 0.5]
+
+    def test_idle_with_a_non_finite_time_does_not_engage(self):
+        """engage with a NaN t_s stays IDLE (and does not stamp the engagement time)."""
+        state = start(Phase.IDLE)
+        new, out = step(P, state, obs(engage=True), math.nan)
+        assert _phase(out) == Phase.IDLE
+        np.testing.assert_array_equal(new.clock_s, state.clock_s)
+
+    @pytest.mark.parametrize("t", [[29.0, 31.0], (29.0, 31.0), np.array([29.0, 31.0]),
+                                   np.array([29.0, 31.0], dtype=np.float32)])
+    def test_array_like_time(self, t):
+        """t_s may be any array-like of N times (list, tuple, other float dtype)."""
+        state = start(Phase.ALIGN, n=2)
+        new, out = step(P, state, obs(2), t)
+        ref, ref_out = step(P, state, obs(2), np.array([29.0, 31.0]))
+        assert [Phase(int(v)) for v in out.phase] == [Phase.ALIGN, Phase.ABORT]
+        for a, b in zip((*new, *out), (*ref, *ref_out), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+    def test_scalar_array_time(self):
+        """A 0-d array or numpy scalar t_s is the same as a float."""
+        state = start(Phase.GATE)
+        ref = step(P, state, gate_obs(), 0.5)
+        for t in (np.array(0.5), np.float32(0.5), np.array([0.5])):
+            got = step(P, state, gate_obs(), t)
+            for a, b in zip((*got[0], *got[1]), (*ref[0], *ref[1]), strict=True):
+                np.testing.assert_array_equal(a, b)
+
+
+class TestPlausibility:
+    def test_bound_is_a_parameter(self):
+        """|value| above aborts.max_abs_input is INVALID_INPUT; raising it lets it through."""
+        _, out = step(P, start(Phase.ALIGN), obs(x_rate_m_s=2.0e4), 0.0)
+        assert (_phase(out), _reason(out)) == (Phase.ABORT, Reason.INVALID_INPUT)
+        wide = dataclasses.replace(P, aborts=AbortParams(max_abs_input=1.0e5))
+        _, out = step(wide, start(Phase.ALIGN), obs(x_rate_m_s=2.0e4), 0.0)
+        assert _phase(out) == Phase.ALIGN
+
+    def test_default_is_1e4(self):
+        """The default bound is 1e4, inclusive."""
+        assert AbortParams().max_abs_input == 1.0e4
+        _, out = step(P, start(Phase.ALIGN), obs(x_rate_m_s=1.0e4), 0.0)
+        assert _phase(out) == Phase.ALIGN
 
 
 def test_blind_climb_out_ends_on_time():
@@ -227,6 +345,80 @@ class TestTSLS:
             state, out = step(P, state, gate_obs(), t)
         assert t == pytest.approx(0.52 + P.gate.hold_s, abs=0.021)
 
+    def test_gate_hold_counts_from_the_gate_entry(self):
+        """A drone hovering in the zone before it engages still holds hold_s inside GATE:
+        the checks' earlier success (IDLE, ALIGN) does not count."""
+        state, t = start(Phase.IDLE), 0.0
+        for _ in range(100):                                   # 2 s in the zone, idle
+            state, out = step(P, state, gate_obs(), t)
+            t += 0.02
+        state, out = step(P, state, gate_obs(engage=True), t)
+        assert _phase(out) == Phase.ALIGN
+        t += 0.02
+        state, out = step(P, state, gate_obs(), t)
+        assert (_phase(out), _reason(out)) == (Phase.GATE, Reason.ZONE_REACHED)
+        t_gate = t
+        while _phase(out) == Phase.GATE:
+            t += 0.02
+            state, out = step(P, state, gate_obs(), t)
+        assert _reason(out) == Reason.GATE_PASSED
+        assert t - t_gate >= P.gate.hold_s - 1e-9
+        assert t - t_gate == pytest.approx(P.gate.hold_s, abs=0.021)
+
+    def test_gate_timers_start_no_earlier_than_the_phase(self):
+        """After a step the stored hold start times are never before the phase entry."""
+        state, _ = step(P, start(Phase.IDLE, t_s=0.0), gate_obs(), 5.0)
+        state, out = step(P, state, gate_obs(engage=True), 6.0)
+        assert _phase(out) == Phase.ALIGN
+        assert (state.gate_since_s[0] == 6.0).all()
+
+    def test_gate_with_staggered_checks_and_custom_hold(self):
+        """With hold_s = 0.5 and the checks turning true at 0.2, 0.4 and 0.6 s, the gate
+        passes 0.5 s after the last one, not before."""
+        params = dataclasses.replace(P, gate=GateParams(hold_s=0.5))
+        state, t, dt = start(Phase.GATE), 0.0, 0.02
+        passed_at = None
+        for k in range(100):
+            t = round(k * dt, 10)
+            o = gate_obs(y_rate_m_s=0.0 if t >= 0.2 else 0.3,
+                         roll_rad=0.0 if t >= 0.4 else 0.1,
+                         yaw_err_rad=0.0 if t >= 0.6 else -0.2)
+            state, out = step(params, state, o, t)
+            if _phase(out) != Phase.GATE:
+                assert _reason(out) == Reason.GATE_PASSED
+                passed_at = t
+                break
+            held = t - state.gate_since_s[0]
+            if t >= 0.6:
+                assert held[GateCheck.YAW_ERR] == pytest.approx(t - 0.6)
+                assert held[GateCheck.ROLL] == pytest.approx(t - 0.4)
+                assert held[GateCheck.Y_RATE] == pytest.approx(t - 0.2)
+        assert passed_at == pytest.approx(0.6 + 0.5, abs=1e-9)
+
+    @pytest.mark.parametrize("k", [-2, -1, 1, 2])
+    def test_gate_yaw_check_wraps(self, k):
+        """The gate judges the yaw error modulo 2π, as the HLPC does: 2πk + 0.01 passes (and
+        reads 0.01), 2πk + 0.14 fails."""
+        _, out = step(P, start(Phase.GATE), gate_obs(yaw_err_rad=2 * math.pi * k + 0.01), 0.0)
+        assert out.gate_pass[0, GateCheck.YAW_ERR]
+        assert out.gate_value[0, GateCheck.YAW_ERR] == pytest.approx(0.01, abs=1e-12)
+        _, out = step(P, start(Phase.GATE), gate_obs(yaw_err_rad=2 * math.pi * k - 0.14), 0.0)
+        assert not out.gate_pass[0, GateCheck.YAW_ERR]
+        assert out.gate_value[0, GateCheck.YAW_ERR] == pytest.approx(0.14, abs=1e-12)
+
+    def test_gate_yaw_check_exact_within_pi(self):
+        """Within ±π the yaw check's value is |ψ| bit for bit (a yaw at the limit passes)."""
+        lim = P.gate.max_yaw_err_rad
+        _, out = step(P, start(Phase.GATE, n=3), gate_obs(3, yaw_err_rad=[lim, -lim, 3.0]), 0.0)
+        assert out.gate_value[:, GateCheck.YAW_ERR].tolist() == [lim, lim, 3.0]
+        assert out.gate_pass[:, GateCheck.YAW_ERR].tolist() == [True, True, False]
+
+    @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1.0e7])
+    def test_gate_yaw_check_fails_on_absurd_yaw(self, bad):
+        """NaN, inf or an absurd yaw never passes the gate's yaw check."""
+        _, out = step(P, start(Phase.GATE), gate_obs(yaw_err_rad=bad), 0.0)
+        assert not out.gate_pass[0, GateCheck.YAW_ERR]
+
     def test_gate_checklist_outputs(self):
         """The outputs carry each gate check's value, limit and pass flag."""
         _, out = step(P, start(Phase.GATE), gate_obs(yaw_err_rad=0.14), 0.0)
@@ -245,6 +437,19 @@ class TestTSLS:
         _, out = step(P, start(Phase.DESCEND), obs(y_m=-0.1, h_m=1.0), 0.0)
         assert out.vel_cable_m_s[0, 2] == pytest.approx(P.descend_rate_m_s)
         assert out.vel_cable_m_s[0, 1] > 0.0
+
+    def test_descend_holds_y_over_the_conductor_not_the_gate_target(self):
+        """With an off-centre gate target, DESCEND steers to y = 0 (the cable), where the
+        descent must end: zero lateral command over the cable, back towards it from the
+        gate target."""
+        gate = GateParams(target_y_m=0.1, zone_y_min_m=0.0, zone_y_max_m=0.2)
+        params = dataclasses.replace(P, gate=gate)
+        _, out = step(params, start(Phase.DESCEND), obs(y_m=0.0, h_m=1.0), 0.0)
+        assert out.vel_cable_m_s[0, 1] == 0.0
+        _, out = step(params, start(Phase.DESCEND), obs(y_m=0.1, h_m=1.0), 0.0)
+        assert out.vel_cable_m_s[0, 1] == pytest.approx(-P.hlpc.kp_y_1_s * 0.1)
+        _, out = step(params, start(Phase.GATE), gate_obs(y_m=0.1), 0.0)
+        assert out.vel_cable_m_s[0, 1] == 0.0                 # GATE holds the target
 
     def test_align_targets_the_intermediate_point(self):
         """ALIGN steers laterally to the target and vertically to its height."""

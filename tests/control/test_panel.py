@@ -78,3 +78,26 @@ def test_every_reason_has_a_text(reason):
     """Every reason code formats to a non-empty text, with or without observations."""
     assert describe_transition(P, reason)
     assert describe_transition(P, reason, obs(), start(Phase.GATE), 1.0)
+
+
+@pytest.mark.parametrize(("reason", "kw", "t_s", "text"), [
+    (Reason.ABORT_ZONE, {"y_m": -0.6, "h_m": 0.5}, 1.0,
+     "abort: in the abort zone (h 0.50 <= 0.80 m and |y| 0.60 > 0.25 m)"),
+    (Reason.CABLE_LOST, {}, 1.0, "abort: cable lost (no valid cable estimate)"),
+    (Reason.CAGE_STRIKE, {}, 1.0,
+     "abort: conductor touched outside the legs zone (cage strike)"),
+    (Reason.CONTACT_LOST, {}, 1.0, "abort: legs-zone contact lost during touchdown"),
+    (Reason.ATTEMPT_TIMEOUT, {}, 120.5, "abort: attempt timeout (120.5 > 120.0 s)"),
+    (Reason.ZONE_LEFT, {"y_m": 0.4, "h_m": 1.2}, 1.0,
+     "left the target zone (y 0.40 m in [-0.15, 0.15], h 1.20 m in [1.05, 1.35]): "
+     "re-aligning"),
+    (Reason.INVALID_INPUT, {}, math.nan, "abort: invalid input (non-finite t_s)"),
+])
+def test_reason_texts_exact(reason, kw, t_s, text):
+    """The panel's exact wording of these reasons, with their values and limits."""
+    assert describe_transition(P, reason, obs(**kw), start(Phase.GATE, t_s=0.0), t_s) == text
+
+
+def test_attempt_timeout_text_without_state():
+    """Without the state, the attempt-timeout text names the rule only."""
+    assert describe_transition(P, Reason.ATTEMPT_TIMEOUT) == "abort: attempt timeout"

@@ -33,7 +33,9 @@ def test_gate_params_rejected(bad):
 
 
 @pytest.mark.parametrize("bad", [{"max_roll_rad": -0.1}, {"abort_zone_h_m": math.inf},
-                                 {"gate_timeout_s": 0.0}, {"abort_zone_y_m": -1.0}])
+                                 {"gate_timeout_s": 0.0}, {"abort_zone_y_m": -1.0},
+                                 {"max_abs_input": math.inf}, {"max_abs_input": 0.0},
+                                 {"max_abs_input": math.nan}])
 def test_abort_params_rejected(bad):
     """Non-positive limits and a non-finite abort zone are refused."""
     with pytest.raises(ParameterError):
@@ -49,6 +51,42 @@ def test_landing_params_rejected(bad):
     """Rates beyond the HLPC limits, a safe height inside the gate, no handback are refused."""
     with pytest.raises(ParameterError):
         LandingParams(**bad)
+
+
+@pytest.mark.parametrize("zone", [
+    {"zone_y_min_m": 0.0, "zone_y_max_m": 0.4, "target_y_m": 0.3},     # y in [0, 0.4]
+    {"zone_y_min_m": -0.3, "zone_y_max_m": 0.1},
+])
+def test_zone_beyond_the_descent_lateral_limit_rejected(zone):
+    """A zone reaching beyond ±descend_max_lateral_m (it would pass the gate, then abort
+    LATERAL_LIMIT in DESCEND) is refused, naming the fields."""
+    with pytest.raises(ValueError, match=r"zone_y_min_m/zone_y_max_m.*descend_max_lateral_m"):
+        LandingParams(gate=GateParams(**zone))
+
+
+def test_zone_overlapping_the_abort_zone_rejected():
+    """A low, wide zone that reaches into the abort zone (it would abort ABORT_ZONE while
+    gating) is refused, naming the fields; the same zone higher up is fine."""
+    aborts = AbortParams(descend_max_lateral_m=0.5)
+    low = GateParams(zone_y_min_m=-0.3, zone_y_max_m=0.3, zone_h_min_m=0.7, target_h_m=1.0)
+    with pytest.raises(ValueError, match=r"zone_h_min_m.*abort_zone_h_m.*abort_zone_y_m"):
+        LandingParams(gate=low, aborts=aborts)
+    LandingParams(gate=dataclasses.replace(low, zone_h_min_m=0.85), aborts=aborts)
+    LandingParams(gate=low, aborts=dataclasses.replace(aborts, abort_zone_y_m=0.3))
+
+
+def test_zone_at_the_abort_limits_accepted():
+    """The limits are inclusive, like the rules: a zone out to exactly ±0.25 m is valid."""
+    LandingParams(gate=GateParams(zone_y_min_m=-0.25, zone_y_max_m=0.25))
+    LandingParams(gate=GateParams(zone_y_min_m=-0.25, zone_y_max_m=0.25, zone_h_min_m=0.8,
+                                  target_h_m=1.0))
+
+
+def test_zone_check_reruns_on_replace():
+    """Narrowing descend_max_lateral_m below the zone afterwards is refused by replace."""
+    p = LandingParams(gate=GateParams(zone_y_min_m=-0.2, zone_y_max_m=0.2))
+    with pytest.raises(ParameterError, match="descend_max_lateral_m"):
+        dataclasses.replace(p, aborts=AbortParams(descend_max_lateral_m=0.15))
 
 
 def test_parameter_error_is_a_value_error():

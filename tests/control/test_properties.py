@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from companion.control import (
+    GateCheck,
     HLPCInput,
     HLPCParams,
     HLPCTarget,
@@ -22,7 +24,7 @@ from companion.control import (
     step,
 )
 from companion.control.transitions import ACTIVE
-from tests.control.helpers import BOOL_FIELDS, FLOAT_FIELDS
+from tests.control.helpers import BOOL_FIELDS, FLOAT_FIELDS, gate_obs, obs, start
 
 P = LandingParams()
 H = P.hlpc
@@ -125,6 +127,37 @@ def test_yaw_error_continuous_across_pi(target, eps, k):
     assert abs(r - (-p.kp_yaw_1_s * eps)) < 1e-9
 
 
+# Phases that steer the yaw, with observations under which they stay put for one tick.
+_YAW_PHASES = {Phase.APPROACH: (Strategy.DLS, {}), Phase.ALIGN: (Strategy.TSLS, {}),
+               Phase.GATE: (Strategy.TSLS, None),
+               Phase.DESCEND: (Strategy.TSLS, {"y_m": 0.0, "h_m": 0.9})}
+
+
+@settings(max_examples=200, deadline=None)
+@given(yaw=st.floats(-math.pi + 1e-6, math.pi - 1e-6), k=st.integers(-3, 3),
+       phase=st.sampled_from(sorted(_YAW_PHASES)))
+def test_step_yaw_wrap_is_continuous_across_pi(yaw, k, phase):
+    """step's yaw-rate command, body velocity and gate yaw check depend on the yaw error
+    modulo 2π only (continuous where the input crosses ±π): ψ + 2πk acts as ψ, and the yaw
+    command is −kp_yaw ψ."""
+    params = dataclasses.replace(P, hlpc=HLPCParams(max_yaw_rate_rad_s=10.0, kd_yaw=0.0))
+    strategy, quiet = _YAW_PHASES[phase]
+
+    def run(psi):
+        o = gate_obs(yaw_err_rad=psi) if quiet is None else obs(yaw_err_rad=psi, **quiet)
+        return step(params, start(phase, strategy), o, 0.0)[1]
+
+    base, wrapped = run(yaw), run(yaw + 2 * math.pi * k)
+    assert int(wrapped.phase[0]) == int(base.phase[0]) == phase
+    assert abs(base.yaw_rate_rad_s[0] - (-params.hlpc.kp_yaw_1_s * yaw)) < 1e-12
+    assert abs(wrapped.yaw_rate_rad_s[0] - base.yaw_rate_rad_s[0]) < 1e-9
+    np.testing.assert_allclose(wrapped.vel_body_m_s, base.vel_body_m_s, rtol=0, atol=1e-9)
+    g = GateCheck.YAW_ERR
+    assert abs(wrapped.gate_value[0, g] - abs(yaw)) < 1e-9
+    assume(abs(abs(yaw) - P.gate.max_yaw_err_rad) > 1e-9)
+    assert wrapped.gate_pass[0, g] == base.gate_pass[0, g]
+
+
 @settings(max_examples=50, deadline=None)
 @given(ds=st.lists(observation_dicts(floats=st.floats(-3, 3)), min_size=2, max_size=6),
        data=st.data())
@@ -147,3 +180,28 @@ def test_batch_of_n_equals_n_batches_of_one(ds, data):
                     np.testing.assert_array_equal(a[i:i + 1], b)
             for a, b in zip(batch, singles[i], strict=True):
                 np.testing.assert_array_equal(np.asarray(a)[i:i + 1], b)
+
+
+def test_large_batch_equals_singles_bit_for_bit():
+    """A batch of 300 healthy trajectories in the steering phases equals 300 batches of one,
+    bit for bit, over three ticks (deterministic companion of the property above, at an N
+    where a BLAS product rounds differently)."""
+    rng = np.random.default_rng(7)
+    n = 300
+    healthy = {"cable_age_s": 0.05, "roll_rad": 0.0, "roll_rate_rad_s": 0.0,
+               **{b: b == "cable_valid" for b in BOOL_FIELDS}}
+    ds = [{**{f: float(rng.uniform(-3, 3)) for f in FLOAT_FIELDS}, **healthy,
+           "h_m": float(rng.uniform(1.0, 3.0))} for _ in range(n)]
+    codes = rng.choice([Phase.APPROACH, Phase.ALIGN, Phase.GATE], n).tolist()
+    strats = [Strategy.DLS if c == Phase.APPROACH else Strategy.TSLS for c in codes]
+    batch = _state(codes, strats, 0.0)
+    singles = [_state([codes[i]], [strats[i]], 0.0) for i in range(n)]
+    for k in range(3):
+        batch, out = step(P, batch, _obs(ds), 0.02 * k)
+        assert np.isin(out.phase, [Phase.APPROACH, Phase.ALIGN, Phase.GATE]).mean() > 0.9
+        for i in range(n):
+            singles[i], oi = step(P, singles[i], _obs([ds[i]]), 0.02 * k)
+            for a, b in zip((*batch, *out), (*singles[i], *oi), strict=True):
+                a = np.asarray(a)
+                if a.ndim and a.shape[0] == n:
+                    np.testing.assert_array_equal(a[i:i + 1], b)

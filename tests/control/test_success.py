@@ -110,3 +110,48 @@ def test_score_touchdown_adapter():
         name="CAGE")}))
     assert not ok
     assert "LEGS_ZONE" in why
+
+
+def test_describe_result_uses_each_checks_comparison():
+    """The text shows the comparison that failed: ">=" for the strict tolerances, ">" for
+    VEL_DIRECTION (it passes at exactly its limit)."""
+    res = _score(roll_rad=0.09, y_rate_m_s=0.12)
+    angle = res.value[0, SuccessCheck.VEL_DIRECTION]
+    assert describe_result(res) == (f"failed: ROLL 0.090 >= 0.080, VEL_DIRECTION {angle:.3f} > "
+                                    f"0.500")
+    at_limit = landing_success(Tolerances(vel_direction_rad=float(angle)), **{
+        k: np.atleast_1d(v) for k, v in dict(GOOD, y_rate_m_s=0.12).items()})
+    assert at_limit.passed[0, SuccessCheck.VEL_DIRECTION]
+
+
+_ALONG = {"part": SimpleNamespace(name="LEGS_ZONE"), "roll_rad": 0.01, "roll_rate_rad_s": 0.0,
+          "speed_m_s": 0.1, "velocity_to_cable_rad": math.pi / 2, "yaw_error_rad": 0.0,
+          "yaw_rate_rad_s": 0.0}
+"""The sim's TouchdownState of a drone sliding onto the cable at 0.1 m/s along it: no
+cross-section velocity, so its angle to the cable reads π/2."""
+
+
+def test_score_touchdown_agrees_with_landing_success_along_the_cable():
+    """Moving only along the conductor, score_touchdown (given the cross-section speed)
+    judges the direction like landing_success: it does not apply."""
+    ok, why = score_touchdown(SimpleNamespace(**_ALONG, cross_speed_m_s=0.0))
+    ref = _score(x_rate_m_s=0.1, y_rate_m_s=0.0, h_rate_m_s=0.0, roll_rad=0.01,
+                 roll_rate_rad_s=0.0, yaw_err_rad=0.0, yaw_rate_rad_s=0.0)
+    assert (ok, why) == (bool(ref.success[0]), describe_result(ref)) == (True, "success")
+
+
+def test_score_touchdown_direction_applies_above_the_cross_speed_floor():
+    """With a cross-section speed above direction_min_speed_m_s the angle is judged."""
+    ok, why = score_touchdown(SimpleNamespace(**_ALONG, cross_speed_m_s=0.05))
+    assert not ok
+    assert why == "failed: VEL_DIRECTION 1.571 > 0.500"
+
+
+def test_score_touchdown_without_cross_speed_falls_back_to_3d_speed():
+    """A TouchdownState without cross_speed_m_s (the old call) still scores, with the 3-D
+    speed standing in for the cross-section speed (never more lenient)."""
+    ok, why = score_touchdown(SimpleNamespace(**_ALONG))
+    assert not ok
+    assert why == "failed: VEL_DIRECTION 1.571 > 0.500"
+    slow = SimpleNamespace(**{**_ALONG, "speed_m_s": 0.01})
+    assert score_touchdown(slow, Tolerances()) == (True, "success")
