@@ -43,6 +43,9 @@ class TouchdownState:
     yaw_rate_rad_s: float
     cable_y_m: float
     cable_z_m: float
+    cross_speed_m_s: float
+    """Speed in the body's cross-section (y, z: across and down onto the conductor), m/s;
+    the velocity direction is judged on it (motion along the conductor says nothing)."""
 
     def summary(self) -> str:
         """One line for the log and a STATUSTEXT (≤ 50 characters)."""
@@ -70,7 +73,7 @@ def touchdown_state(cable: CableParams, rb: np.ndarray, part: int, conductor: in
                                                + 1e-12)
         to_cable = math.acos(max(-1.0, min(1.0, cos_a)))
     return TouchdownState(ContactPart(int(part)), int(conductor), t_s, roll, p, speed,
-                          to_cable, yaw_b, r, y_b, z_b)
+                          to_cable, yaw_b, r, y_b, z_b, math.hypot(vb[1], vb[2]))
 
 
 Scorer = Callable[[TouchdownState], tuple[bool, str]]

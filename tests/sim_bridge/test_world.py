@@ -259,3 +259,21 @@ def test_guided_ignores_pitch_stick_but_reports_it() -> None:
         p.run(0.1)
     assert [m.chan2_raw for m in p.inbox if m.get_type() == "RC_CHANNELS"][-1] == 1300
     assert math.hypot(*w.snapshot().vel_ned_m_s[:2]) < 0.1
+
+
+def test_touchdown_along_the_conductor_is_judged_like_the_study() -> None:
+    """Seated while drifting 0.1 m/s along the conductor (nothing across or down): the
+    sim's verdict is the study's — a success — since the velocity direction is judged on
+    the cross-section speed, not on the 3-D speed."""
+    from sim_bridge.touchdown import load_scorer, touchdown_state
+
+    rb = np.zeros(13)
+    rb[2], rb[3], rb[6] = -(20.0 + 0.3), 0.1, 1.0        # 0.3 m above, moving north, level
+    td = touchdown_state(CableParams(), rb, int(ContactPart.LEGS_ZONE), 0, 1.0)
+    assert td.speed_m_s == pytest.approx(0.1)
+    assert td.cross_speed_m_s == pytest.approx(0.0, abs=1e-12)
+    scorer = load_scorer()
+    assert scorer is not None
+    assert scorer(td) == (True, "success")
+    rb[5] = 0.15                                         # and descending: still aimed at it
+    assert scorer(touchdown_state(CableParams(), rb, 1, 0, 1.0)) == (True, "success")
