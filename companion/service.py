@@ -474,17 +474,17 @@ class CompanionService(LandingFlow, ServiceViews):
         reason = Reason(int(out.reason[0]))
         if reason is not Reason.NONE:
             self._last_reason = reason
-            self._last_reason_text = describe_transition(self.landing_params, reason, obs,
-                                                         prev, now)
             cause = self._attempt.abort_cause if self._attempt is not None else None
-            if reason is Reason.PILOT_ABORT and cause not in (None, "pilot_request"):
-                # A watchdog aborts through the core's abort input: name the real cause.
-                self._last_reason_text = f"abort: {cause.replace('_', ' ')} (watchdog)"
-            if (reason in (Reason.SAFE_HEIGHT_REACHED, Reason.CLIMB_OUT_TIMEOUT)
-                    and self._handback_plan(now)[1] is not None):
-                # the flow will ask for BRAKE, not the configured LOITER: say so
-                self._last_reason_text = self._last_reason_text.replace(
-                    "(LOITER)", "(BRAKE: the throttle stick is not centred)")
+            handback = None
+            if reason in (Reason.SAFE_HEIGHT_REACHED, Reason.CLIMB_OUT_TIMEOUT):
+                modes, not_loiter = self._handback_plan(now)
+                if not_loiter is not None:   # the flow asks for BRAKE, not LOITER: say why
+                    handback = f"{mode_name(modes[0])}: {not_loiter}"
+            # A watchdog aborts through the core's abort input: name the real cause.
+            self._last_reason_text = describe_transition(
+                self.landing_params, reason, obs, prev, now,
+                abort_cause=None if cause in (None, "pilot_request") else cause,
+                handback=handback)
             if self._attempt is not None:
                 self._transition(now, before, after, reason)
         if self.activity is Activity.ENGAGING and engage:

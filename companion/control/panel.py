@@ -87,7 +87,8 @@ def _f(obs: Observations | None, name: str, index: int) -> float:
 
 def describe_transition(
     params: LandingParams, reason: Reason | int, obs: Observations | None = None,
-    state: LandingState | None = None, t_s: float | None = None, index: int = 0,
+    state: LandingState | None = None, t_s: float | None = None, index: int = 0, *,
+    abort_cause: str | None = None, handback: str | None = None,
 ) -> str:
     """Human text for a transition reason, with the value that tripped it and its limit.
 
@@ -98,8 +99,13 @@ def describe_transition(
         state: the state *before* that step (phase and times, for timeouts); optional.
         t_s: the time of that step; optional.
         index: the trajectory.
+        abort_cause: for PILOT_ABORT raised on behalf of a watchdog outside the core (the
+            service's), the cause to name instead of "pilot abort".
+        handback: for the handback reasons, the mode actually requested (with why, when it
+            is not ``params.handback_mode``).
     """
     r = Reason(int(reason))
+    hb = handback if handback is not None else HandbackMode(params.handback_mode).name
     ab, g = params.aborts, params.gate
     y, h = _f(obs, "y_m", index), _f(obs, "h_m", index)
     if r == Reason.NONE:
@@ -123,11 +129,12 @@ def describe_transition(
         return f"climbing out to {params.safe_height_m:.1f} m above the conductor"
     if r == Reason.SAFE_HEIGHT_REACHED:
         return (f"safe height reached (h {h:.2f} >= {params.safe_height_m:.2f} m): handing "
-                f"back ({HandbackMode(params.handback_mode).name})")
+                f"back ({hb})")
     if r == Reason.CLIMB_OUT_TIMEOUT:
-        return (f"climbed out for {params.climb_out_max_s:.1f} s: handing back "
-                f"({HandbackMode(params.handback_mode).name})")
+        return f"climbed out for {params.climb_out_max_s:.1f} s: handing back ({hb})"
     if r == Reason.PILOT_ABORT:
+        if abort_cause is not None:
+            return f"abort: {abort_cause.replace('_', ' ')} (watchdog)"
         return "abort: pilot abort"
     if r == Reason.CABLE_LOST:
         return "abort: cable lost (no valid cable estimate)"

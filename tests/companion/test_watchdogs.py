@@ -183,6 +183,9 @@ async def test_handback_is_brake_when_loiter_would_move_the_height(
         assert fcu.state.mode == BRAKE
         assert LOITER not in [int(p[1]) for _, c, p in fcu.commands if c == 176]  # DO_SET_MODE
         assert because in res["handback_note"]
+        handback = next(p for p in res["phases"] if p["phase"] == "HANDBACK")
+        assert "handing back (BRAKE: " in handback["text"]            # what the pilot read
+        assert because in handback["text"]
         assert_safe_end(fcu, svc, abort_t_s=abort_time(svc))
 
 

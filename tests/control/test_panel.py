@@ -101,3 +101,17 @@ def test_reason_texts_exact(reason, kw, t_s, text):
 def test_attempt_timeout_text_without_state():
     """Without the state, the attempt-timeout text names the rule only."""
     assert describe_transition(P, Reason.ATTEMPT_TIMEOUT) == "abort: attempt timeout"
+
+
+def test_transition_text_names_an_outside_cause_and_the_real_handback_mode():
+    """The service's own watchdogs abort through the core's abort input: the text names the
+    cause; a handback in another mode than configured says which and why."""
+    p = LandingParams()
+    assert describe_transition(p, Reason.PILOT_ABORT) == "abort: pilot abort"
+    assert (describe_transition(p, Reason.PILOT_ABORT, abort_cause="telemetry_stale")
+            == "abort: telemetry stale (watchdog)")
+    plain = describe_transition(p, Reason.CLIMB_OUT_TIMEOUT)
+    assert plain.endswith("handing back (LOITER)")
+    brake = describe_transition(p, Reason.CLIMB_OUT_TIMEOUT,
+                                handback="BRAKE: throttle stick at 1300 µs")
+    assert brake.endswith("handing back (BRAKE: throttle stick at 1300 µs)")
