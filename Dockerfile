@@ -5,7 +5,8 @@
 #   docker buildx build --target bench -t linelander-bench:0.1.0 .   # + fake FCU (sim)
 #
 # Stage "builder" builds the wheel and a virtual environment with deploy/build-venv.sh
-# (the very script tests/deploy/test_image_recipe.py runs); stage "runtime" is a slim base
+# (the very script tests/deploy/test_image_recipe.py runs; it reports a local Python other
+# than ARG PYTHON_VERSION); stage "runtime" is a slim base
 # that receives only that environment, runs as an unprivileged user and has a
 # HEALTHCHECK on the companion's /healthz. The serial device (--device, group dialout)
 # and the config file (/etc/linelander/companion.yaml, LINELANDER_* variables) are given
@@ -23,6 +24,8 @@ COPY pyproject.toml README.md linelander_cli.py ./
 COPY companion ./companion
 COPY sim_bridge ./sim_bridge
 COPY envelope ./envelope
+# The pilot panel's page: packaged into the wheel as site-packages/web/ (pyproject.toml).
+COPY web ./web
 COPY deploy/build-venv.sh /usr/local/bin/build-venv
 ARG EXTRAS=""
 RUN build-venv /src /opt/linelander "${EXTRAS}"

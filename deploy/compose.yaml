@@ -39,24 +39,35 @@ x-companion: &companion
     retries: 3
     start_period: 30s
 
+# Both brokers: conf.d/linelander.conf (listener, auth, ACL; shared with the systemd install)
+# included by mosquitto.conf. The health probe logs in as the user deploy/README.md creates
+# with MQTT_HEALTH_PASSWORD: the variables are passed to the container, where the probe's
+# shell expands them ($$ keeps compose from interpolating them itself).
+x-mosquitto: &mosquitto
+  image: eclipse-mosquitto:2
+  restart: unless-stopped
+  logging: *logging
+  environment:
+    MQTT_HEALTH_USER: ${MQTT_HEALTH_USER:-health}
+    MQTT_HEALTH_PASSWORD: ${MQTT_HEALTH_PASSWORD:?set MQTT_HEALTH_PASSWORD in deploy/.env}
+  volumes:
+    - ./mosquitto/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+    - ./mosquitto/conf.d:/mosquitto/config/conf.d:ro
+    - ./mosquitto/acl:/etc/mosquitto/linelander/acl:ro
+    - ./mosquitto/passwd:/etc/mosquitto/linelander/passwd:ro
+  healthcheck:
+    test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -p 1883 -u \"$${MQTT_HEALTH_USER}\" -P \"$${MQTT_HEALTH_PASSWORD}\" -t '$$SYS/broker/uptime' -C 1 -W 3 >/dev/null"]
+    interval: 10s
+    timeout: 5s
+    retries: 5
+    start_period: 5s
+
 services:
   # ---- bench ------------------------------------------------------------------------------
   mosquitto:
+    <<: *mosquitto
     profiles: [bench]
-    image: eclipse-mosquitto:2
-    restart: unless-stopped
-    logging: *logging
     ports: ["1883:1883"]
-    volumes:
-      - ./mosquitto/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
-      - ./mosquitto/acl:/mosquitto/config/acl:ro
-      - ./mosquitto/passwd:/mosquitto/config/passwd:ro
-    healthcheck:
-      test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -p 1883 -u $${MQTT_HEALTH_USER:-health} -P $${MQTT_HEALTH_PASSWORD:-health} -t '$$SYS/broker/uptime' -C 1 -W 3 >/dev/null"]
-      interval: 10s
-      timeout: 5s
-      retries: 5
-      start_period: 5s
 
   sim:
     profiles: [bench]
@@ -96,26 +107,24 @@ services:
 
   # ---- field ------------------------------------------------------------------------------
   mosquitto-field:
+    <<: *mosquitto
     profiles: [field]
-    image: eclipse-mosquitto:2
-    restart: unless-stopped
     network_mode: host
-    logging: *logging
     volumes:
       - ./mosquitto/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
-      - ./mosquitto/acl:/mosquitto/config/acl:ro
-      - ./mosquitto/passwd:/mosquitto/config/passwd:ro
+      - ./mosquitto/conf.d:/mosquitto/config/conf.d:ro
+      - ./mosquitto/acl:/etc/mosquitto/linelander/acl:ro
+      - ./mosquitto/passwd:/etc/mosquitto/linelander/passwd:ro
       - mosquitto-data:/mosquitto/data
-    healthcheck:
-      test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -p 1883 -u $${MQTT_HEALTH_USER:-health} -P $${MQTT_HEALTH_PASSWORD:-health} -t '$$SYS/broker/uptime' -C 1 -W 3 >/dev/null"]
-      interval: 10s
-      timeout: 5s
-      retries: 5
-      start_period: 5s
 
   mavlink-router:
     profiles: [field]
-    image: ${MAVLINK_ROUTER_IMAGE:-ghcr.io/mavlink-router/mavlink-router:latest}
+    # Upstream publishes no container image (only source and release binaries): this one is
+    # built on the board from the pinned release tag (deploy/mavlink-router/Dockerfile,
+    # ARG MAVLINK_ROUTER_REF; keep this tag equal to it). `up` builds it when it is missing.
+    image: ${MAVLINK_ROUTER_IMAGE:-linelander-mavlink-router:v4}
+    build:
+      context: ./mavlink-router
     restart: unless-stopped
     network_mode: host
     logging: *logging
@@ -124,6 +133,8 @@ services:
     group_add: ["${DIALOUT_GID:-20}"]
     volumes:
       - ./mavlink-router/main.conf:/etc/mavlink-router/main.conf:ro
+      # main.conf's Log= directory: the autopilot's logs outlive the container
+      - /var/lib/linelander/mavlink-logs:/var/lib/linelander/mavlink-logs
     command: ["mavlink-routerd", "-c", "/etc/mavlink-router/main.conf"]
 
   companion:

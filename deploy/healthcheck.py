@@ -5,8 +5,12 @@ age, MQTT connected, control-loop tick age) and exits 0 only for an HTTP 200 who
 says ``"ok": true``. Anything else — refused, timed out, 5xx, ``ok: false``, not JSON —
 exits 1 with one line saying why. Standard library only, so it runs in the slim image.
 
-    python healthcheck.py [URL]     (default $LINELANDER_HEALTH_URL or
-                                     http://127.0.0.1:8080/healthz)
+    python healthcheck.py [URL]     (default $LINELANDER_HEALTH_URL, else
+                                     http://127.0.0.1:$LINELANDER_PANEL_PORT/healthz,
+                                     port 8080 when that is unset)
+
+The default asks loopback on the port the panel listens on (``LINELANDER_PANEL_PORT``, the
+variable the panel itself reads): loopback clients need no session.
 """
 
 from __future__ import annotations
@@ -16,8 +20,27 @@ import os
 import sys
 import urllib.error
 import urllib.request
+from collections.abc import Mapping
 
-DEFAULT_URL = "http://127.0.0.1:8080/healthz"
+DEFAULT_PORT = 8080
+"""The panel's default port (companion.panel.settings.PanelSettings.port)."""
+
+
+def default_url(env: Mapping[str, str]) -> str:
+    """The probe's URL from the environment: LINELANDER_HEALTH_URL, else loopback on
+    LINELANDER_PANEL_PORT (8080 when unset or empty). ValueError for a port that is not
+    an integer in 1..65535."""
+    url = env.get("LINELANDER_HEALTH_URL", "").strip()
+    if url:
+        return url
+    raw = env.get("LINELANDER_PANEL_PORT", "").strip()
+    try:
+        port = int(raw) if raw else DEFAULT_PORT
+    except ValueError as exc:
+        raise ValueError(f"LINELANDER_PANEL_PORT is not a port: {raw!r}") from exc
+    if not 1 <= port <= 65535:
+        raise ValueError(f"LINELANDER_PANEL_PORT is not a port: {raw!r}")
+    return f"http://127.0.0.1:{port}/healthz"
 
 
 def probe(url: str, timeout_s: float = 2.0) -> tuple[bool, str]:
@@ -39,7 +62,11 @@ def probe(url: str, timeout_s: float = 2.0) -> tuple[bool, str]:
 
 
 def main(argv: list[str]) -> int:
-    url = argv[1] if len(argv) > 1 else os.environ.get("LINELANDER_HEALTH_URL", DEFAULT_URL)
+    try:
+        url = argv[1] if len(argv) > 1 else default_url(os.environ)
+    except ValueError as exc:
+        print(f"unhealthy: {exc}")
+        return 1
     ok, text = probe(url)
     print(text)
     return 0 if ok else 1

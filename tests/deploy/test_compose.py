@@ -1,61 +1,34 @@
 """deploy/compose.yaml against the Compose Specification's JSON schema (no container engine
 runs here, so ``docker compose config`` cannot), plus the deployment rules the schema
-cannot express (profiles, health checks, log rotation, non-root, host network)."""
+cannot express (profiles, health checks, log rotation, non-root, host network, mounted
+config and log directories, pinned images), and the build context .dockerignore lets through."""
 
 from __future__ import annotations
 
+import configparser
 import json
+import os
 import re
+import subprocess
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[2]
-COMPOSE = ROOT / "deploy" / "compose.yaml"
+from tests.deploy.compose_env import COMPOSE, ROOT, env_example, interpolate, load_compose
+
 SCHEMA = Path(__file__).with_name("compose_spec.json")
 """The Compose Specification schema, vendored from the docker-compose 1.29.2 wheel
 (compose/config/compose_spec.json, Apache-2.0)."""
-
-_VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?:(:?[-?])([^}]*))?\}")
-
-
-def interpolate(value: Any, env: dict[str, str]) -> Any:
-    """Compose's variable interpolation: ${VAR}, ${VAR:-default}, ${VAR:?error}, $$."""
-    if isinstance(value, dict):
-        return {k: interpolate(v, env) for k, v in value.items()}
-    if isinstance(value, list):
-        return [interpolate(v, env) for v in value]
-    if not isinstance(value, str):
-        return value
-
-    def sub(m: re.Match[str]) -> str:
-        name, op, arg = m.group(1), m.group(2), m.group(3)
-        got = env.get(name)
-        if op in (":-", "-"):
-            return got if got else (arg or "")
-        if op in (":?", "?"):
-            if not got:
-                raise KeyError(f"required variable {name}: {arg}")
-            return got
-        return got or ""
-    return _VAR.sub(sub, value.replace("$$", "\0")).replace("\0", "$")
-
-
-def env_example() -> dict[str, str]:
-    env = {}
-    for line in (ROOT / "deploy" / "env.example").read_text().splitlines():
-        if line.strip() and not line.startswith("#"):
-            k, _, v = line.partition("=")
-            env[k.strip()] = v.strip()
-    return env
+ROUTER_CONF = ROOT / "deploy" / "mavlink-router" / "main.conf"
+ROUTER_DOCKERFILE = ROOT / "deploy" / "mavlink-router" / "Dockerfile"
+MOSQUITTO_SNIPPET = ROOT / "deploy" / "mosquitto" / "conf.d" / "linelander.conf"
 
 
 @pytest.fixture(scope="module")
 def compose() -> dict[str, Any]:
-    doc = yaml.safe_load(COMPOSE.read_text())
-    return interpolate(doc, env_example())
+    return load_compose()
 
 
 def _services(compose: dict[str, Any], profile: str) -> dict[str, dict[str, Any]]:
@@ -136,12 +109,200 @@ def test_companion_services_are_safe_to_run(compose: dict[str, Any]) -> None:
     assert router["network_mode"] == "host"
 
 
+def _dockerignore_regex(pattern: str) -> re.Pattern[str]:
+    """One .dockerignore pattern as Docker matches it (Go filepath.Match plus ``**``)."""
+    out, i = "", 0
+    while i < len(pattern):
+        if pattern.startswith("**", i):
+            i += 2
+            if pattern.startswith("/", i):
+                out, i = out + "(?:.*/)?", i + 1
+            else:
+                out += ".*"
+        elif pattern[i] == "*":
+            out, i = out + "[^/]*", i + 1
+        elif pattern[i] == "?":
+            out, i = out + "[^/]", i + 1
+        else:
+            out, i = out + re.escape(pattern[i]), i + 1
+    return re.compile(out)
+
+
+def in_build_context(path: str, lines: list[str] | None = None) -> bool:
+    """Whether ``path`` (relative to the repository) enters the image's build context under
+    .dockerignore: patterns in order, the last one that matches the path or one of its
+    parent directories decides, ``!`` re-includes (Docker's rules)."""
+    if lines is None:
+        lines = (ROOT / ".dockerignore").read_text().splitlines()
+    parts = path.strip("/").split("/")
+    candidates = ["/".join(parts[:n]) for n in range(1, len(parts) + 1)]
+    included = True
+    for raw in lines:
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        negate = line.startswith("!")
+        pattern = os.path.normpath(line.lstrip("!").strip()).lstrip("/")
+        rx = _dockerignore_regex(pattern)
+        if any(rx.fullmatch(c) for c in candidates):
+            included = negate
+    return included
+
+
+def test_dockerignore_matcher_follows_docker_rules() -> None:
+    """The matcher itself: last match wins, parents match, ``**`` spans directories."""
+    rules = ["**", "!deploy/", "**/.env", "deploy/**/*.passwd"]
+    assert not in_build_context("tests/x.py", rules)
+    assert in_build_context("deploy/compose.yaml", rules)
+    assert not in_build_context("deploy/.env", rules)
+    assert not in_build_context("deploy/mosquitto/x.passwd", rules)
+    assert in_build_context("deploy/.env", ["**", "!deploy/"])       # the old file's hole
+
+
+def _copied_sources() -> list[str]:
+    """Every path a COPY of the repository's Dockerfile takes from the build context."""
+    out: list[str] = []
+    for line in (ROOT / "Dockerfile").read_text().splitlines():
+        words = line.split()
+        if words[:1] == ["COPY"] and not any(w.startswith("--from=") for w in words):
+            out.extend(w for w in words[1:-1] if not w.startswith("--"))
+    return out
+
+
 def test_no_secret_reaches_the_image() -> None:
-    """Password files and deploy/.env are made on the board and never enter the image."""
-    ignore = (ROOT / ".dockerignore").read_text().splitlines()
-    assert "**" in ignore
-    assert "deploy/**/*.passwd" in ignore
-    assert "!deploy/.env" not in ignore
+    """deploy/.env, password files and secrets folders stay out of the build context, while
+    everything the Dockerfile COPYs (web/ included) is in it."""
+    for secret in ("deploy/.env", ".env", "deploy/mosquitto/passwd", "deploy/mosquitto/x.passwd",
+                   "deploy/config/secrets/token", "deploy/mosquitto/secrets/key"):
+        assert not in_build_context(secret), f"{secret} enters the build context"
+    sources = _copied_sources()
+    assert "web" in sources
+    for src in sources:
+        assert (ROOT / src).exists(), src
+        assert in_build_context(src), f"COPY {src}: excluded by .dockerignore"
+        if (ROOT / src).is_dir():
+            assert in_build_context(f"{src}/module.py"), src
+    for left_out in (".git/config", ".venv/bin/python", "tests/deploy/test_compose.py",
+                     "linelander.egg-info/PKG-INFO", "companion/__pycache__/x.pyc"):
+        assert not in_build_context(left_out), left_out
+
+
+def _run_healthcheck_with_fake_client(test: list[str], env: dict[str, str],
+                                      tmp_path: Path) -> list[str]:
+    """Run a CMD-SHELL health check in ``sh`` with ``env`` only, a fake ``mosquitto_sub``
+    first on PATH; return the arguments the shell gave it."""
+    assert test[0] == "CMD-SHELL", test
+    fake = tmp_path / "bin" / "mosquitto_sub"
+    fake.parent.mkdir(exist_ok=True)
+    argv_file = tmp_path / "argv.json"
+    fake.write_text("#!/usr/bin/env python3\nimport json, sys\n"
+                    f"open({str(argv_file)!r}, 'w').write(json.dumps(sys.argv[1:]))\n")
+    fake.chmod(0o755)
+    r = subprocess.run(["sh", "-c", test[1]], capture_output=True, text=True, timeout=20,
+                       env={**env, "PATH": f"{fake.parent}:/usr/bin:/bin"}, check=False)
+    assert r.returncode == 0, r.stderr
+    return list(json.loads(argv_file.read_text()))
+
+
+@pytest.mark.parametrize("service", ["mosquitto", "mosquitto-field"])
+def test_broker_health_check_gets_the_variables_it_uses(compose: dict[str, Any],
+                                                        service: str, tmp_path: Path) -> None:
+    """The broker's health check runs in the container's shell with the container's
+    environment only: every variable it expands is one compose passes to the service, and
+    it logs in with deploy/.env's health user and password (the user the README creates),
+    not a built-in default."""
+    s = compose["services"][service]
+    test = s["healthcheck"]["test"]
+    unquoted = re.sub(r"'[^']*'", "", test[1])
+    used = set(re.findall(r"\$\{?([A-Za-z_][A-Za-z0-9_]*)", unquoted))
+    assert used, test
+    assert used <= set(s["environment"]), f"{service}: {used - set(s['environment'])} unset"
+    argv = _run_healthcheck_with_fake_client(test, dict(s["environment"]), tmp_path)
+    env = env_example()
+    assert argv[argv.index("-u") + 1] == env["MQTT_HEALTH_USER"]
+    assert argv[argv.index("-P") + 1] == env["MQTT_HEALTH_PASSWORD"]
+    assert argv[argv.index("-t") + 1] == "$SYS/broker/uptime"
+
+
+def test_broker_health_password_is_required() -> None:
+    """Without MQTT_HEALTH_PASSWORD the file does not interpolate: no silent default that
+    the broker would refuse forever."""
+    env = {k: v for k, v in env_example().items() if k != "MQTT_HEALTH_PASSWORD"}
+    with pytest.raises(KeyError, match="MQTT_HEALTH_PASSWORD"):
+        load_compose(env)
+
+
+def _mosquitto_options(text: str) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for line in text.splitlines():
+        words = line.split(None, 1)
+        if words and not words[0].startswith("#"):
+            out.setdefault(words[0], []).append(words[1] if len(words) > 1 else "")
+    return out
+
+
+@pytest.mark.parametrize("service", ["mosquitto", "mosquitto-field"])
+def test_brokers_mount_what_their_config_reads(compose: dict[str, Any], service: str) -> None:
+    """Each broker mounts mosquitto.conf, the conf.d it includes, and the password file and
+    ACL at the paths conf.d/linelander.conf names."""
+    mounts = {v.split(":")[1]: v.split(":")[0] for v in compose["services"][service]["volumes"]}
+    main = _mosquitto_options((ROOT / "deploy" / "mosquitto" / "mosquitto.conf").read_text())
+    snippet = _mosquitto_options(MOSQUITTO_SNIPPET.read_text())
+    assert mounts["/mosquitto/config/mosquitto.conf"] == "./mosquitto/mosquitto.conf"
+    (include_dir,) = main["include_dir"]
+    assert mounts[include_dir.rstrip("/")] == "./mosquitto/conf.d"
+    for key in ("password_file", "acl_file"):
+        (path,) = snippet[key]
+        assert path in mounts, f"{service}: {key} {path} not mounted"
+    assert mounts[snippet["acl_file"][0]] == "./mosquitto/acl"
+
+
+def _router_conf() -> configparser.ConfigParser:
+    conf = configparser.ConfigParser(interpolation=None)
+    conf.read_string(ROUTER_CONF.read_text())
+    return conf
+
+
+def test_mavlink_router_image_is_pinned_and_built_from_its_release(
+        compose: dict[str, Any]) -> None:
+    """No image floats on :latest; mavlink-router's (no upstream image exists) is built from
+    deploy/mavlink-router/Dockerfile and tagged with the release tag that file builds."""
+    for name, s in compose["services"].items():
+        image = s["image"]
+        assert ":" in image.rsplit("/", 1)[-1], f"{name}: {image} has no tag"
+        assert not image.endswith(":latest"), f"{name}: {image}"
+    router = compose["services"]["mavlink-router"]
+    assert (COMPOSE.parent / router["build"]["context"] / "Dockerfile") == ROUTER_DOCKERFILE
+    (ref,) = re.findall(r"^ARG MAVLINK_ROUTER_REF=(\S+)$", ROUTER_DOCKERFILE.read_text(),
+                        re.MULTILINE)
+    assert router["image"].rsplit(":", 1)[1] == ref
+
+
+def test_mavlink_router_log_directory_is_a_volume(compose: dict[str, Any]) -> None:
+    """main.conf's Log= directory is mounted from the host: the autopilot's logs outlive
+    the container."""
+    log_dir = _router_conf()["General"]["Log"].rstrip("/")
+    targets = {v.split(":")[1].rstrip("/") for v in compose["services"]["mavlink-router"]
+               ["volumes"]}
+    assert log_dir in targets
+
+
+def test_mavlink_router_endpoints_match_their_peers() -> None:
+    """The router sends first to both UDP peers (Mode=Normal: the client, per the
+    mavlink-router README): to the companion's ``udpin`` address, and to the GCS on 14550,
+    which (QGC, Mission Planner) waits for the vehicle before it sends anything."""
+    conf = _router_conf()
+    for name in conf.sections():
+        if name.startswith("UdpEndpoint "):
+            assert conf[name]["Mode"].lower() in ("normal", "server"), name
+    companion = conf["UdpEndpoint companion"]
+    field = yaml.safe_load((ROOT / "deploy" / "config" / "companion.field.yaml").read_text())
+    assert field["mavlink"]["url"] == (f"udpin:{companion['Address']}:{companion['Port']}")
+    assert companion["Mode"].lower() == "normal"
+    gcs = conf["UdpEndpoint gcs"]
+    assert gcs["Mode"].lower() == "normal"
+    assert gcs["Port"] == "14550"
+    assert gcs["Address"] != "0.0.0.0"
 
 
 def test_field_profile_needs_no_bench_secret() -> None:

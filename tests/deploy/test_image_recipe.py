@@ -1,20 +1,25 @@
 """The image recipe without a container engine: the Dockerfile's builder steps
 (deploy/build-venv.sh on a copy of exactly what it COPYs) into a clean virtual environment,
 then the runtime stage's ENTRYPOINT + CMD with its ENV against the fake FCU and the bench
-Mosquitto (authenticated listener for the companion, anonymous one for the simulated
-LiDAR), and the HEALTHCHECK command."""
+Mosquitto (mosquitto.conf + conf.d/, every client authenticated), the panel page served
+from the installed wheel, the HEALTHCHECK command and compose's broker health check.
+
+The recipe runs under this interpreter, not the image's python:PYTHON_VERSION-slim: a
+different minor version is reported (one skipped test), not failed."""
 
 from __future__ import annotations
 
 import getpass
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import urllib.request
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -23,6 +28,7 @@ import pytest
 
 from tests.companion.conftest import free_port, vehicle_name
 from tests.companion.conftest import json_lines as _json_lines
+from tests.deploy.compose_env import env_example, load_compose
 
 pytestmark = [pytest.mark.slow, pytest.mark.network]
 
@@ -52,6 +58,12 @@ def _instructions() -> list[tuple[str, str, str]]:
             stage = parts[2] if len(parts) >= 3 and parts[1].upper() == "AS" else ""
         out.append((stage, word, args.strip()))
     return out
+
+
+def _image_python_version() -> str:
+    """The Dockerfile's ARG PYTHON_VERSION (the python:<it>-slim base of both stages)."""
+    (version,) = re.findall(r"^ARG PYTHON_VERSION=(\S+)$", DOCKERFILE.read_text(), re.MULTILINE)
+    return version
 
 
 def _runtime(word: str) -> list[str]:
@@ -162,6 +174,28 @@ def test_dockerfile_shape() -> None:
     assert any("build-venv" in a for s, w, a in ins if s == "builder" and w == "RUN")
 
 
+def test_recipe_python_is_the_images() -> None:
+    """The recipe runs under this interpreter; the image's is python:PYTHON_VERSION-slim.
+    A different version is reported here (skip with both versions), not failed: the local
+    Python is what it is, and the other tests still run the same recipe."""
+    image = _image_python_version()
+    local = f"{sys.version_info.major}.{sys.version_info.minor}"
+    if not (local == image or local.startswith(f"{image}.")
+            or image.startswith(f"{local}.")):
+        pytest.skip(f"local Python {local} is not the image's {image} (Dockerfile ARG "
+                    f"PYTHON_VERSION): the image recipe was exercised under {local}")
+
+
+def test_recipe_builds_one_way() -> None:
+    """build-venv.sh builds the wheel one way only, isolated from the calling interpreter's
+    setuptools, as the builder stage does: no --no-build-isolation path that only a dev
+    machine would take."""
+    script = (ROOT / "deploy" / "build-venv.sh").read_text()
+    code = [ln for ln in script.splitlines() if not ln.lstrip().startswith("#")]
+    assert sum("pip wheel" in ln for ln in code) == 1, code
+    assert not any("--no-build-isolation" in ln or "||" in ln for ln in code), code
+
+
 def _venv_python(venv: Path, code: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([str(venv / "bin" / "python"), "-c", code], capture_output=True,
                           text=True, timeout=60, cwd=venv.parent, env=_image_env(venv),
@@ -178,6 +212,29 @@ def test_clean_venv_holds_only_runtime_dependencies(image_venv: Path) -> None:
     for absent in ("scipy", "numba", "xarray", "matplotlib", "pytest", "hypothesis"):
         r = _venv_python(image_venv, f"import {absent}")
         assert r.returncode != 0, f"{absent} is installed in the runtime venv"
+
+
+def test_panel_page_is_installed_with_the_wheel(image_venv: Path) -> None:
+    """The wheel installs web/ as site-packages/web/, where the installed panel's
+    DEFAULT_WEB_DIR looks: the page, its script and its style sheet, and every other file of
+    the repository's web/ (a new asset type needs its package-data pattern)."""
+    r = _venv_python(image_venv, "from companion.panel.settings import DEFAULT_WEB_DIR; "
+                                 "print(DEFAULT_WEB_DIR)")
+    assert r.returncode == 0, r.stderr
+    web = Path(r.stdout.strip())
+    assert web.is_relative_to(image_venv), web
+    assert web.parent.name == "site-packages", web
+    for name in ("index.html", "panel.js", "panel.css"):
+        assert (web / name).is_file(), f"{name} missing from {web}"
+    shipped = {f.name for f in (ROOT / "web").iterdir()
+               if f.is_file() and not f.name.startswith(".")}
+    installed = {f.name for f in web.iterdir() if f.is_file()}
+    assert shipped <= installed, f"not in the wheel: {sorted(shipped - installed)}"
+
+
+def _get(url: str) -> tuple[int, str, bytes]:
+    with urllib.request.urlopen(url, timeout=5) as resp:
+        return resp.status, resp.headers.get("content-type", ""), resp.read()
 
 
 def test_check_config_with_the_image_defaults(image_venv: Path, tmp_path: Path) -> None:
@@ -197,21 +254,31 @@ def test_check_config_with_the_image_defaults(image_venv: Path, tmp_path: Path) 
 
 
 class BenchBroker:
-    """Mosquitto with deploy/mosquitto/mosquitto.conf, port and paths made local."""
+    """Mosquitto as the compose services mount it: deploy/mosquitto/mosquitto.conf including
+    conf.d/linelander.conf, the users of deploy/README.md; port and paths made local."""
 
     def __init__(self, tmp: Path) -> None:
         self.auth_port = free_port()
         cfg = tmp / "mosquitto"
-        cfg.mkdir()
+        (cfg / "conf.d").mkdir(parents=True)
+        (cfg / "data").mkdir()
         shutil.copy2(ROOT / "deploy" / "mosquitto" / "acl", cfg / "acl")
         passwd = cfg / "passwd"
-        self.users = {"companion": "s3cret-c", "lidar": "s3cret-l", "panel": "s3cret-p"}
+        self.users = {"companion": "s3cret-c", "lidar": "s3cret-l", "panel": "s3cret-p",
+                      "health": "s3cret-h"}
         for i, (u, p) in enumerate(self.users.items()):
             subprocess.run(["mosquitto_passwd", *(["-c"] if i == 0 else []), "-b", str(passwd),
                             u, p], check=True, capture_output=True, timeout=10)
-        text = (ROOT / "deploy" / "mosquitto" / "mosquitto.conf").read_text()
-        text = (text.replace("listener 1883", f"listener {self.auth_port} 127.0.0.1")
-                .replace("/mosquitto/config/", f"{cfg}/"))
+        src = ROOT / "deploy" / "mosquitto"
+        snippet = (src / "conf.d" / "linelander.conf").read_text()
+        (cfg / "conf.d" / "linelander.conf").write_text(
+            snippet.replace("listener 1883", f"listener {self.auth_port} 127.0.0.1")
+            .replace("/etc/mosquitto/linelander/", f"{cfg}/"))
+        text = ((src / "mosquitto.conf").read_text()
+                .replace("/mosquitto/config/conf.d", f"{cfg}/conf.d")
+                .replace("/mosquitto/data/", f"{cfg}/data/"))
+        settings = [ln for ln in text.splitlines() if not ln.lstrip().startswith("#")]
+        assert not [ln for ln in settings if "/mosquitto/" in ln.replace(str(cfg), "")]
         # Run as root, mosquitto drops to user "mosquitto", which cannot read tmp_path.
         (cfg / "mosquitto.conf").write_text(f"user {getpass.getuser()}\n{text}")
         self.proc = subprocess.Popen(["mosquitto", "-c", str(cfg / "mosquitto.conf")],
@@ -266,12 +333,35 @@ def test_broker_refuses_anonymous_and_enforces_the_acl(bench_broker: BenchBroker
                           "linelander/x/cable_pose") is None
 
 
+@pytest.mark.parametrize("service", ["mosquitto", "mosquitto-field"])
+def test_compose_broker_health_check_logs_in(bench_broker: BenchBroker, service: str) -> None:
+    """compose's broker health check, with the environment compose gives the service (from a
+    deploy/.env holding the health password the README's user was made with), passes
+    against the broker; with another password it fails (it really authenticates)."""
+    b = bench_broker
+
+    def check(password: str) -> int:
+        env = {**env_example(), "MQTT_HEALTH_PASSWORD": password}
+        svc = load_compose(env)["services"][service]
+        kind, shell = svc["healthcheck"]["test"]
+        assert kind == "CMD-SHELL"
+        assert " -p 1883 " in shell
+        shell = shell.replace(" -p 1883 ", f" -p {b.auth_port} ")
+        return subprocess.run(["sh", "-c", shell], capture_output=True, timeout=15,
+                              env={**svc["environment"], "PATH": "/usr/bin:/bin"},
+                              check=False).returncode
+    assert check(b.users["health"]) == 0
+    assert check("not-the-password") != 0
+
+
 def test_entry_command_and_health_against_the_fake_fcu(image_venv: Path, tmp_path: Path,
                                                        bench_broker: BenchBroker) -> None:
     """The image's command, from the clean venv, connects to the fake FCU and to the
-    authenticated broker, publishes its retained ``online`` status, passes the HEALTHCHECK
-    command, fails it once the autopilot is gone, stops cleanly (exit 0) on SIGTERM
-    leaving ``offline``; the FCU saw its stream requests and no command."""
+    authenticated broker, publishes its retained ``online`` status, serves the panel page
+    and its assets from the installed wheel, passes the HEALTHCHECK command (its URL from
+    LINELANDER_PANEL_PORT alone), fails it once the autopilot is gone, stops cleanly
+    (exit 0) on SIGTERM leaving ``offline``; the FCU saw its stream requests and no
+    command."""
     b, port, vehicle = bench_broker, free_port(), vehicle_name()
     sim_log, comp_log = tmp_path / "sim.log", tmp_path / "companion.log"
     with sim_log.open("wb") as out:
@@ -297,8 +387,8 @@ def test_entry_command_and_health_against_the_fake_fcu(image_venv: Path, tmp_pat
             LINELANDER_MQTT__PASSWORD=b.users["companion"],
             LINELANDER_RECORDS__DIRECTORY=str(tmp_path / "records"),
             LINELANDER_PANEL_HOST="127.0.0.1", LINELANDER_PANEL_PORT=str(health_port),
-            LINELANDER_PANEL_TOKEN="bench-pin-1234",
-            LINELANDER_HEALTH_URL=f"http://127.0.0.1:{health_port}/healthz")
+            LINELANDER_PANEL_TOKEN="bench-pin-1234")
+        assert "LINELANDER_HEALTH_URL" not in env
         argv = [str(image_venv / "bin" / "linelander"), *json.loads(_runtime("CMD")[0])]
         with comp_log.open("wb") as out:
             comp = subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=out,
@@ -310,6 +400,24 @@ def test_entry_command_and_health_against_the_fake_fcu(image_venv: Path, tmp_pat
         _wait(lambda: _mqtt_retained(b.auth_port, "panel", b.users["panel"], status)
               == "online", 10.0, "the companion's retained online status")
         assert comp.poll() is None, comp_log.read_text()[-2000:]
+
+        # The pilot panel: the page is public (no login), its assets under /assets, both
+        # the installed wheel's files (the process runs in tmp_path, not the checkout).
+        r = _venv_python(image_venv, "from companion.panel.settings import DEFAULT_WEB_DIR; "
+                                     "print(DEFAULT_WEB_DIR)")
+        web = Path(r.stdout.strip())
+        assert web.is_relative_to(image_venv), r
+        base = f"http://127.0.0.1:{health_port}"
+        code, ctype, body = _get(f"{base}/")
+        assert code == 200
+        assert ctype.startswith("text/html"), ctype
+        assert body == (web / "index.html").read_bytes()
+        assert b"/assets/panel.js" in body
+        for name, mime in (("panel.js", "javascript"), ("panel.css", "text/css")):
+            code, ctype, body = _get(f"{base}/assets/{name}")
+            assert code == 200, name
+            assert mime in ctype, (name, ctype)
+            assert body == (web / name).read_bytes(), name
 
         health = _in_image(image_venv, _healthcheck_cmd())
         health[0] = str(image_venv / "bin" / health[0])
