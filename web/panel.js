@@ -1,55 +1,84 @@
 // linelander pilot panel: no framework, no remote asset. One WebSocket (reconnecting),
-// a few fetches. Everything shown comes from the companion's Snapshot.
+// a few fetches. Everything shown comes from the companion's Snapshot; the limits it is
+// judged by come from /api/limits.
 "use strict";
 
-const STALE_MS = 600;          // no message for this long: the data is shown as stale
 const TRACK_S = 15;            // seconds of drone track drawn
+const FETCH_TIMEOUT_MS = 3000; // a request that has no answer by then failed
+const ABORT_RETRY_MS = 300;    // a failed ABORT is sent again this often, until answered
+const SESSION_REFRESH_MS = 60_000;
 const $ = (id) => document.getElementById(id);
+const sleep = (ms) => new Promise((resolve) => { setTimeout(resolve, ms); });
 
 let strategy = "TSLS";
 let state = null;
 let lastRx = 0;
 let ws = null;
 let backoffMs = 250;
+let reconnectTimer = null;
+let limits = null;             // PanelLimits; until known every value counts as stale
 let geometry = null;
 let successGrid = null;
 let gridFetchedAt = 0;
+let loggedIn = false;
+let loginWaiters = [];
 const track = [];
 
 // ---- HTTP ---------------------------------------------------------------------------------
+// Resolves to the Response (any status); rejects on a network error or a timeout.
 async function api(method, path, body) {
   // the custom header is the CSRF guard: a cross-site page cannot send it
   const opts = { method, headers: { "X-Linelander-Panel": "1" }, credentials: "same-origin" };
+  if (AbortSignal.timeout) { opts.signal = AbortSignal.timeout(FETCH_TIMEOUT_MS); }
   if (body !== undefined) {
     opts.headers["Content-Type"] = "application/json";
     opts.body = JSON.stringify(body);
   }
   const r = await fetch(path, opts);
-  if (r.status === 401 && path !== "/api/login") { showLogin(); }
+  if (r.status === 401 && path !== "/api/login") { showLogin("Session ended: log in again"); }
   return r;
 }
 
-// ---- login --------------------------------------------------------------------------------
+// ---- login: an overlay; the panel and ABORT stay where they are ---------------------------
 function showLogin(msg) {
+  loggedIn = false;
+  if (reconnectTimer !== null) { clearTimeout(reconnectTimer); reconnectTimer = null; }
   if (ws) { ws.onclose = null; ws.close(); ws = null; }
-  $("panel").hidden = true;
+  if (!$("login").hidden) { return; }            // already asking: keep what it says
   $("login").hidden = false;
   $("login-error").textContent = msg || "";
   $("token").focus();
 }
 
+function whenLoggedIn() {
+  return loggedIn ? Promise.resolve() : new Promise((resolve) => { loginWaiters.push(resolve); });
+}
+
 async function showPanel() {
+  loggedIn = true;
   $("login").hidden = true;
-  $("panel").hidden = false;
-  const g = await api("GET", "/api/geometry");
-  if (g.ok) { geometry = await g.json(); }
+  $("login-abort").hidden = true;
+  const waiting = loginWaiters;
+  loginWaiters = [];
+  waiting.forEach((resolve) => resolve());       // a pending ABORT goes out first
+  try {
+    const [l, g] = await Promise.all([api("GET", "/api/limits"), api("GET", "/api/geometry")]);
+    if (l.ok) { limits = await l.json(); }
+    if (g.ok) { geometry = await g.json(); }
+  } catch (e) { /* no limits yet: the data is shown as stale and fetched again on connect */ }
   connect();
 }
 
 $("login-form").addEventListener("submit", async (ev) => {
   ev.preventDefault();
-  const r = await api("POST", "/api/login", { token: $("token").value });
-  if (r.ok) { $("token").value = ""; showPanel(); return; }
+  let r;
+  try {
+    r = await api("POST", "/api/login", { token: $("token").value });
+  } catch (e) {
+    $("login-error").textContent = "Companion unreachable: try again";
+    return;
+  }
+  if (r.ok) { $("token").value = ""; $("login-error").textContent = ""; showPanel(); return; }
   if (r.status === 429) {
     const wait = r.headers.get("Retry-After") || "?";
     $("login-error").textContent = `Too many wrong tokens: wait ${wait} s`;
@@ -58,8 +87,68 @@ $("login-form").addEventListener("submit", async (ev) => {
   }
 });
 
+// ---- ABORT: sent until the companion answers -----------------------------------------------
+let aborting = false;
+let abortMsgTimer = null;
+const ABORT_MSG_MS = 10_000;   // an answered ABORT's message stays this long
+
+function abortMsg(text, bad) {
+  clearTimeout(abortMsgTimer);
+  const el = $("abort-msg");
+  el.textContent = text;
+  el.hidden = !text;
+  el.classList.toggle("bad", bad);
+  $("start-msg").textContent = text;
+  $("start-msg").classList.toggle("bad", bad);
+}
+
+async function abort() {
+  if (aborting) { return; }                     // one loop retries; more presses add nothing
+  aborting = true;
+  abortMsg("ABORT sending …", false);
+  try {
+    for (;;) {
+      let r = null;
+      try { r = await api("POST", "/api/landing/abort"); } catch (e) { r = null; }
+      if (r && r.ok) {
+        const body = await r.json().catch(() => null);
+        abortMsg(body ? `ABORT: ${body.text}` : "ABORT sent", false);
+        abortMsgTimer = setTimeout(() => { $("abort-msg").hidden = true; }, ABORT_MSG_MS);
+        return;
+      }
+      if (r && r.status === 401) {
+        // no session (expired, companion restarted): say so; sent as soon as logged in
+        abortMsg("ABORT NOT SENT — log in: it is sent at once", true);
+        $("login-abort").textContent = "ABORT NOT SENT: not logged in. Log in and the ABORT is sent at once.";
+        $("login-abort").hidden = false;
+        await whenLoggedIn();
+        abortMsg("ABORT sending …", false);
+        continue;
+      }
+      abortMsg(`ABORT NOT SENT (${r ? r.status : "no connection"}) — retrying`, true);
+      await sleep(ABORT_RETRY_MS);
+    }
+  } finally {
+    aborting = false;
+  }
+}
+$("abort").addEventListener("pointerdown", (ev) => { ev.preventDefault(); abort(); });
+$("abort").addEventListener("click", (ev) => { if (ev.detail === 0) { abort(); } });
+
 // ---- the state stream ---------------------------------------------------------------------
+function scheduleReconnect() {
+  const delay = backoffMs * (0.75 + 0.5 * Math.random());     // ±25 % jitter
+  backoffMs = Math.min(backoffMs * 2, 4000);
+  reconnectTimer = setTimeout(() => { reconnectTimer = null; connect(); }, delay);
+}
+
 function connect() {
+  if (!loggedIn) { return; }
+  if (ws) { ws.onclose = null; ws.close(); }
+  if (!limits) {
+    api("GET", "/api/limits").then(async (r) => { if (r.ok) { limits = await r.json(); } })
+      .catch(() => {});
+  }
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   ws = new WebSocket(`${proto}//${location.host}/ws/state`);
   ws.onopen = () => { backoffMs = 250; };
@@ -68,14 +157,31 @@ function connect() {
     state = JSON.parse(ev.data);
     render();
   };
-  ws.onclose = async (ev) => {
+  ws.onclose = async () => {
     ws = null;
     const r = await fetch("/api/session", { credentials: "same-origin" }).catch(() => null);
     if (r && r.status === 401) { showLogin("Session ended: log in again"); return; }
-    setTimeout(connect, backoffMs);
-    backoffMs = Math.min(backoffMs * 2, 4000);
+    if (loggedIn) { scheduleReconnect(); }
   };
 }
+
+// while the stream is open the server extends the session; this re-sets its cookie
+setInterval(() => {
+  if (ws && ws.readyState === WebSocket.OPEN) { api("GET", "/api/session").catch(() => {}); }
+}, SESSION_REFRESH_MS);
+
+// ---- staleness: no message lately, or the control loop not ticking ------------------------
+function staleText() {
+  if (!state) { return "NO LIVE DATA"; }
+  const age = (performance.now() - lastRx) / 1000;
+  if (!limits) { return "NO LIMITS — reconnecting"; }
+  if (age > limits.receive_stale_s) { return `NO LIVE DATA (${age.toFixed(1)} s) — reconnecting`; }
+  const tick = state.loop.tick_age_s;
+  if (tick === null) { return "CONTROL LOOP NOT RUNNING"; }
+  if (tick > limits.tick_max_age_s) { return `CONTROL LOOP STALLED (${tick.toFixed(2)} s)`; }
+  return null;
+}
+const isStale = () => staleText() !== null;
 
 // A beep when the data goes stale (the page's own timer: the server cannot tell us).
 let audio = null;
@@ -91,23 +197,34 @@ function beep() {
   o.start(); o.stop(audio.currentTime + 0.4);
 }
 
-setInterval(() => {
-  const stale = !state || performance.now() - lastRx > STALE_MS;
-  if (stale && !wasStale && state && !$("panel").hidden) { beep(); }
-  wasStale = stale;
-  $("stale").hidden = !stale || $("panel").hidden;
-  if (stale && state) {
-    const age = ((performance.now() - lastRx) / 1000).toFixed(1);
-    $("stale").textContent = `NO LIVE DATA (${age} s) — reconnecting`;
+// wind and link readouts: red when their value is bad or when everything is stale
+const LIVE_READOUTS = ["ro-wind", "ro-mav", "ro-mqtt", "ro-cable"];
+const valueBad = {};
+function applyBad(stale) {
+  for (const id of [...LIVE_READOUTS, "ro-sp"]) {
+    const old = stale && LIVE_READOUTS.includes(id);
+    $(id).classList.toggle("bad", Boolean(valueBad[id]) || old);
+    $(id).classList.toggle("old", old);
   }
+}
+
+setInterval(() => {
+  const text = staleText();
+  const stale = text !== null;
+  if (stale && !wasStale && state && loggedIn) { beep(); }
+  wasStale = stale;
+  $("stale").hidden = !stale;
+  if (stale && $("stale").textContent !== text) { $("stale").textContent = text; }
   document.body.classList.toggle("is-stale", stale);
+  applyBad(stale);
+  updateSlider();
 }, 200);
 
 // ---- rendering ----------------------------------------------------------------------------
 const fmt = (v, d = 2) => (v === null || v === undefined || Number.isNaN(v) ? "—" : Number(v).toFixed(d));
 const fmtVal = (v) => (typeof v === "number" ? fmt(v, 2) : v === null ? "—" : String(v));
 
-function setBad(id, bad) { $(id).classList.toggle("bad", bad); }
+function setBad(id, bad) { valueBad[id] = bad; }
 
 function renderList(el, items, line) {
   el.replaceChildren(...items.map((it) => {
@@ -137,19 +254,25 @@ function render() {
   $("gate-title").hidden = s.gate.length === 0;
   $("decision").textContent = s.last_decision || "—";
   renderList($("gate"), s.gate,
-    (g) => `${g.label}: ${fmt(g.value, 3)} ≤ ${fmt(g.limit, 3)} ${g.unit}, held ${fmt(g.held_s, 1)} s`);
+    (g) => `${g.label}: ${fmt(g.value, 3)} ${g.passed ? "≤" : ">"} ${fmt(g.limit, 3)} ${g.unit}, held ${fmt(g.held_s, 1)} s`);
 
   const w = s.wind;
+  // which estimate the gating uses, and how old the autopilot's is
+  const apFresh = limits && w.autopilot_age_s !== null && w.autopilot_age_s <= limits.wind_max_age_s;
+  const source = w.own_settled && w.own_m_s === w.used_m_s ? "own" :
+    w.autopilot_age_s === null ? "" : `AP ${fmt(w.autopilot_age_s, 1)} s old`;
   $("wind").textContent = w.used_m_s === null ? "no estimate" :
-    `${fmt(w.used_m_s * 3.6, 1)} km/h (max ${fmt(w.limit_m_s * 3.6, 0)})`;
-  setBad("ro-wind", w.used_m_s === null || w.used_m_s > w.limit_m_s);
+    `${fmt(w.used_m_s * 3.6, 1)} km/h (max ${fmt(w.limit_m_s * 3.6, 0)})` + (source ? ` · ${source}` : "");
+  setBad("ro-wind", w.used_m_s === null || w.used_m_s > w.limit_m_s || (!w.own_settled && !apFresh));
   const l = s.links;
-  const hbOk = l.mavlink_connected && l.heartbeat_age_s !== null && l.heartbeat_age_s < 1.5;
+  const hbOk = Boolean(limits) && l.mavlink_connected && l.heartbeat_age_s !== null &&
+    l.heartbeat_age_s < limits.heartbeat_timeout_s;
   $("mav").textContent = `${l.mode} ${l.armed ? "armed" : "disarmed"} · hb ${fmt(l.heartbeat_age_s, 1)} s`;
   setBad("ro-mav", !hbOk);
   $("mqtt").textContent = l.mqtt_connected ? (l.publisher_online === false ? "LiDAR offline" : "OK") : "DOWN";
   setBad("ro-mqtt", !l.mqtt_connected || l.publisher_online === false);
-  const cableOk = l.cable_age_s !== null && l.cable_age_s < 0.5 && s.pose.valid;
+  const cableOk = Boolean(limits) && l.cable_age_s !== null && l.cable_age_s < limits.cable_stale_s &&
+    s.pose.valid;
   $("cable").textContent = l.cable_age_s === null ? "none" : `${Math.round(l.cable_age_s * 1000)} ms`;
   setBad("ro-cable", !cableOk);
   const p = s.pose;
@@ -172,8 +295,8 @@ function render() {
     box.classList.add(est.low >= 0.8 ? "go" : est.probability < 0.5 ? "nogo" : "maybe");
   }
 
-  const idle = s.activity === "idle";
-  $("slider").classList.toggle("disabled", !idle);
+  applyBad(isStale());
+  updateSlider();
 
   const now = s.t_s;
   if (s.pose.y_m !== null && s.pose.h_m !== null) { track.push([now, s.pose.y_m, s.pose.h_m]); }
@@ -185,8 +308,10 @@ function render() {
 
 async function fetchGrid(wind) {
   const q = wind === null ? "" : `&wind_m_s=${Math.max(0, wind).toFixed(3)}`;
-  const r = await api("GET", `/api/success-map?strategy=${strategy}${q}`);
-  if (r.ok) { successGrid = await r.json(); }
+  try {
+    const r = await api("GET", `/api/success-map?strategy=${strategy}${q}`);
+    if (r.ok) { successGrid = await r.json(); }
+  } catch (e) { /* kept the last map; fetched again in 2 s */ }
 }
 
 // ---- the y–z view -------------------------------------------------------------------------
@@ -214,7 +339,7 @@ function draw() {
       g.fillRect(px(ys[iy] - dy / 2), py(zs[iz] + dz / 2), dy * k + 0.5, dz * k + 0.5);
     }));
   }
-  g.strokeStyle = "#888"; g.lineWidth = 1; g.font = "14px sans-serif"; g.fillStyle = "#000";
+  g.strokeStyle = "#888"; g.lineWidth = 1; g.font = "bold 18px sans-serif"; g.fillStyle = "#000";
   for (let y = -2; y <= 2; y += 1) { g.beginPath(); g.moveTo(px(y), py(H0)); g.lineTo(px(y), py(H1)); g.stroke(); g.fillText(`${y} m`, px(y) + 2, py(H0) - 4); }
   for (let h = 0; h <= 3; h += 1) { g.beginPath(); g.moveTo(px(Y0), py(h)); g.lineTo(px(Y1), py(h)); g.stroke(); g.fillText(`${h} m`, px(Y0) + 2, py(h) - 3); }
   if (geometry) {
@@ -223,13 +348,13 @@ function draw() {
     g.strokeRect(px(G.ready_y_min_m), py(G.ready_h_max_m), (G.ready_y_max_m - G.ready_y_min_m) * k, (G.ready_h_max_m - G.ready_h_min_m) * k);
     g.setLineDash([]); g.lineWidth = 3; g.strokeStyle = "#7a00a8";
     g.strokeRect(px(G.zone_y_min_m), py(G.zone_h_max_m), (G.zone_y_max_m - G.zone_y_min_m) * k, (G.zone_h_max_m - G.zone_h_min_m) * k);
-    g.fillStyle = "#7a00a8"; g.fillText("target zone", px(G.zone_y_max_m) + 4, py(G.zone_h_max_m) + 12);
+    g.fillStyle = "#7a00a8"; g.fillText("target zone", px(G.zone_y_max_m) + 4, py(G.zone_h_max_m) + 16);
     g.strokeStyle = "#005c12";
     g.strokeRect(px(-G.legs_half_width_m), py(G.legs_mouth_h_m), 2 * G.legs_half_width_m * k, (G.legs_mouth_h_m - G.legs_top_h_m) * k);
-    g.fillStyle = "#005c12"; g.fillText("legs zone", px(G.legs_half_width_m) + 4, py(G.legs_mouth_h_m) + 12);
+    g.fillStyle = "#005c12"; g.fillText("legs zone", px(G.legs_half_width_m) + 4, py(G.legs_mouth_h_m) + 16);
   }
   g.fillStyle = "#000"; g.beginPath(); g.arc(px(0), py(0), Math.max(5, (geometry ? geometry.cable_radius_m : 0.015) * k), 0, 2 * Math.PI); g.fill();
-  g.fillText("conductor", px(0) + 10, py(0) + 16);
+  g.fillText("conductor", px(0) + 10, py(0) + 20);
   if (track.length > 1) {
     g.strokeStyle = "#333"; g.lineWidth = 2; g.beginPath();
     track.forEach(([, y, h], i) => (i ? g.lineTo(px(y), py(h)) : g.moveTo(px(y), py(h))));
@@ -244,7 +369,7 @@ function draw() {
 }
 window.addEventListener("resize", () => state && draw());
 
-// ---- strategy, slide to confirm, abort ----------------------------------------------------
+// ---- strategy (toggle buttons with aria-pressed), slide to confirm -----------------------
 document.querySelectorAll(".strat").forEach((b) => b.addEventListener("click", () => {
   strategy = b.dataset.strategy;
   document.querySelectorAll(".strat").forEach((o) => {
@@ -253,41 +378,102 @@ document.querySelectorAll(".strat").forEach((b) => b.addEventListener("click", (
   gridFetchedAt = 0;
 }));
 
+// why a start may not begin now (null: it may)
+function startBlocked() {
+  if (!loggedIn) { return "not logged in"; }
+  if (isStale()) { return "data is stale"; }
+  if (!state || state.activity !== "idle") { return "not idle"; }
+  return null;
+}
+
+function updateSlider() {
+  const blocked = startBlocked();
+  $("slider").classList.toggle("disabled", blocked !== null);
+  $("slider").setAttribute("aria-disabled", String(blocked !== null));
+}
+
+function startMsg(text, bad) {
+  $("start-msg").textContent = text;
+  $("start-msg").classList.toggle("bad", bad);
+}
+
+async function requestStart() {
+  const blocked = startBlocked();
+  if (blocked) { startMsg(`not started: ${blocked}`, true); return; }
+  startMsg(`starting ${strategy} …`, false);
+  let r;
+  try {
+    r = await api("POST", "/api/landing/start", { strategy });
+  } catch (e) {
+    startMsg("START NOT SENT (no connection): slide again", true);    // never re-sent by itself
+    return;
+  }
+  const body = r.ok ? await r.json().catch(() => null) : null;
+  if (!body) { startMsg(`start failed (${r.status})`, true); return; }
+  if (body.accepted && !aborting) { $("abort-msg").hidden = true; }   // an older answer
+  startMsg(body.accepted ? `${body.strategy} started` : `refused: ${body.reasons.join("; ")}`,
+    !body.accepted);
+}
+
 (function slider() {
-  const track = $("slider"), thumb = $("thumb");
-  let startX = null, x = 0;
-  const max = () => track.clientWidth - thumb.offsetWidth - 6;
-  const place = (v) => { x = Math.max(0, Math.min(max(), v)); thumb.style.left = `${x}px`; };
-  thumb.addEventListener("pointerdown", (ev) => {
-    if (!state || state.activity !== "idle") { return; }
-    startX = ev.clientX - x; thumb.setPointerCapture(ev.pointerId);
-  });
-  thumb.addEventListener("pointermove", (ev) => { if (startX !== null) { place(ev.clientX - startX); } });
-  const release = async () => {
-    if (startX === null) { return; }
-    startX = null;
+  const el = $("slider"), thumb = $("thumb");
+  const STEPS = 4;                     // keyboard: four presses of → slide all the way
+  let drag = null;                     // { id, dx } of the one pointer that drags
+  let x = 0;
+  const max = () => Math.max(1, el.clientWidth - thumb.offsetWidth - 6);
+  const place = (v) => {
+    x = Math.max(0, Math.min(max(), v));
+    thumb.style.left = `${x}px`;
+    const pct = Math.round((100 * x) / max());
+    el.setAttribute("aria-valuenow", String(pct));
+    el.setAttribute("aria-valuetext", pct === 0 ? "not started" : `${pct} % to start`);
+  };
+  const finish = () => {
     const done = x >= max() - 4;
     place(0);
-    if (!done) { return; }
-    $("start-msg").textContent = `starting ${strategy} …`;
-    const r = await api("POST", "/api/landing/start", { strategy });
-    const body = r.ok ? await r.json() : null;
-    $("start-msg").textContent = !body ? `start failed (${r.status})` :
-      body.accepted ? `${body.strategy} started` : `refused: ${body.reasons.join("; ")}`;
+    if (done) { requestStart(); }
+  };
+  thumb.addEventListener("pointerdown", (ev) => {
+    // a second finger (or any other pointer) never restarts or steals the drag
+    if (drag !== null || !ev.isPrimary) { return; }
+    const blocked = startBlocked();
+    if (blocked) { startMsg(`cannot start: ${blocked}`, true); return; }
+    drag = { id: ev.pointerId, dx: ev.clientX - x };
+    thumb.setPointerCapture(ev.pointerId);
+  });
+  thumb.addEventListener("pointermove", (ev) => {
+    if (drag !== null && ev.pointerId === drag.id) { place(ev.clientX - drag.dx); }
+  });
+  const release = (ev) => {
+    if (drag === null || ev.pointerId !== drag.id) { return; }
+    drag = null;
+    finish();
+  };
+  const cancel = (ev) => {
+    if (drag === null || ev.pointerId !== drag.id) { return; }
+    drag = null;
+    place(0);
   };
   thumb.addEventListener("pointerup", release);
-  thumb.addEventListener("pointercancel", () => { startX = null; place(0); });
+  thumb.addEventListener("pointercancel", cancel);
+  thumb.addEventListener("lostpointercapture", cancel);
+  el.addEventListener("keydown", (ev) => {
+    if (["ArrowRight", "ArrowUp"].includes(ev.key)) {
+      ev.preventDefault();
+      const blocked = startBlocked();
+      if (blocked) { place(0); startMsg(`cannot start: ${blocked}`, true); return; }
+      place(x + max() / STEPS);
+      if (x >= max() - 4) { finish(); }
+    } else if (["ArrowLeft", "ArrowDown", "Home", "Escape"].includes(ev.key)) {
+      ev.preventDefault();
+      place(0);
+    }
+  });
+  el.addEventListener("blur", () => { if (drag === null) { place(0); } });
+  window.addEventListener("resize", () => place(0));
 })();
-
-async function abort() {
-  const r = await api("POST", "/api/landing/abort");
-  const body = r.ok ? await r.json() : null;
-  $("start-msg").textContent = body ? `ABORT: ${body.text}` : `abort failed (${r.status})`;
-}
-$("abort").addEventListener("pointerdown", (ev) => { ev.preventDefault(); abort(); });
-$("abort").addEventListener("click", (ev) => { if (ev.detail === 0) { abort(); } });
 
 // ---- start --------------------------------------------------------------------------------
 fetch("/api/session", { credentials: "same-origin" })
   .then((r) => (r.ok ? showPanel() : showLogin()))
-  .catch(() => showLogin("companion unreachable"));
+  .catch(() => showLogin("Companion unreachable: log in when it is back"));

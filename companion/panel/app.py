@@ -8,6 +8,12 @@ address (429 with Retry-After). Requests and WebSocket handshakes carrying a for
 ``Origin`` are refused (403), and so are POSTs without the ``X-Linelander-Panel: 1`` header
 (CSRF); there is no CORS at all. ``/healthz`` answers loopback
 clients (the container HEALTHCHECK) without a session, others need one.
+
+The API is described by the OpenAPI schema at ``/api/openapi.json`` (no Swagger or ReDoc
+page: both load their scripts from a CDN, which the field network cannot reach and the
+page's CSP refuses; open the JSON in any OpenAPI viewer). A session lasts
+``session_ttl_s`` from its last use by the page: the state WebSocket extends it while open
+and ``GET /api/session`` re-sets the cookie.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
+import structlog
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, Response, WebSocket
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
@@ -40,6 +47,7 @@ from companion.panel.models import (
     ConfigView,
     Geometry,
     LoginRequest,
+    PanelLimits,
     RecordDetail,
     SelectRequest,
     SessionView,
@@ -59,6 +67,8 @@ CSRF_HEADER, CSRF_VALUE = "X-Linelander-Panel", "1"
 set it without a CORS preflight, which this app never grants (CSRF guard on top of the
 SameSite=Strict cookie)."""
 _LOOPBACK = frozenset({"127.0.0.1", "::1", "localhost", "testclient"})
+_WIND_MAX_AGE_S = 5.0
+"""companion.sensing uses the autopilot's WIND for gating while it is at most this old."""
 _CSP = ("default-src 'self'; connect-src 'self'; img-src 'self' data:; style-src 'self'; "
         "script-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
 
@@ -79,11 +89,15 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
     assert cfg.token is not None
     token = cfg.token.get_secret_value()
     sessions = Sessions(cfg.session_ttl_s, clock)
-    limiter = LoginLimiter(cfg.login_max_failures, cfg.login_window_s, clock)
+    limiter = LoginLimiter(cfg.login_max_failures, cfg.login_window_s, clock,
+                           max_total=cfg.login_max_failures_total)
     period_s = 1.0 / cfg.ws_rate_hz
+    log = structlog.get_logger("companion.panel")
 
+    # docs_url/redoc_url None: FastAPI's pages load swagger-ui/redoc from cdn.jsdelivr.net
+    # with inline script (no-CDN rule, CSP script-src 'self'); the schema stays served.
     app = FastAPI(title="linelander pilot panel", version="0.1.0",
-                  description=__doc__, docs_url="/api/docs", redoc_url=None,
+                  description=__doc__, docs_url=None, redoc_url=None,
                   openapi_url="/api/openapi.json",
                   responses={400: {"description": "unparsable request body"},
                              403: {"description": "foreign Origin or no CSRF header"}})
@@ -119,6 +133,10 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
 
     authed = [Depends(session)]
 
+    def set_cookie(response: Response, sid: str) -> None:
+        response.set_cookie(COOKIE, sid, max_age=int(cfg.session_ttl_s), httponly=True,
+                            samesite="strict", secure=cfg.cookie_secure, path="/")
+
     # ---- session -------------------------------------------------------------------------
 
     @app.post("/api/login", tags=["session"], responses={401: {}, 429: {}})
@@ -127,15 +145,16 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
         client = request.client.host if request.client else "?"
         wait_s = limiter.blocked_for_s(client)
         if wait_s > 0:
+            log.warning("panel.login_blocked", client=client, retry_after_s=round(wait_s, 1))
             raise HTTPException(429, "too many failed logins",
                                 headers={"Retry-After": str(math.ceil(wait_s))})
         if not token_matches(body.token, token):
-            limiter.failed(client)
+            failures = limiter.failed(client)
+            log.warning("panel.login_failed", client=client, failures=failures,
+                        window_s=cfg.login_window_s)
             raise HTTPException(401, "wrong token")
         limiter.succeeded(client)
-        response.set_cookie(COOKIE, sessions.open(), max_age=int(cfg.session_ttl_s),
-                            httponly=True, samesite="strict", secure=cfg.cookie_secure,
-                            path="/")
+        set_cookie(response, sessions.open())
         return SessionView(authenticated=True)
 
     @app.post("/api/logout", tags=["session"], dependencies=authed, responses={401: {}})
@@ -146,8 +165,12 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
         return SessionView(authenticated=False)
 
     @app.get("/api/session", tags=["session"], dependencies=authed, responses={401: {}})
-    async def whoami() -> SessionView:
-        """200 while the session is valid."""
+    async def whoami(request: Request, response: Response) -> SessionView:
+        """200 while the session is valid; extends it and re-sets its cookie."""
+        sid = request.cookies.get(COOKIE)
+        if sessions.refresh(sid):
+            assert sid is not None
+            set_cookie(response, sid)
         return SessionView(authenticated=True)
 
     # ---- state and commands --------------------------------------------------------------
@@ -186,6 +209,16 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
             success_map=str(service.success_map.path),
             success_map_placeholder=service.success_map.placeholder,
             panel=cfg.model_dump(mode="json", exclude={"token", "web_dir"}))
+
+    @app.get("/api/limits", tags=["data"], dependencies=authed, responses={401: {}})
+    async def limits() -> PanelLimits:
+        """The limits the page colours its readouts and judges staleness by."""
+        w = service.settings.watchdogs
+        return PanelLimits(
+            heartbeat_timeout_s=w.heartbeat_timeout_s, cable_stale_s=w.cable_stale_s,
+            wind_max_age_s=_WIND_MAX_AGE_S,
+            tick_max_age_s=max(0.2, 5.0 / service.settings.control.rate_hz),
+            receive_stale_s=cfg.stale_after_s)
 
     @app.get("/api/geometry", tags=["data"], dependencies=authed, responses={401: {}})
     async def geometry() -> Geometry:
@@ -244,7 +277,9 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
 
     @app.websocket("/ws/state")
     async def ws_state(ws: WebSocket) -> None:
-        """The snapshot as JSON at ``ws_rate_hz`` (session cookie and own Origin needed)."""
+        """The snapshot as JSON at ``ws_rate_hz`` (session cookie and own Origin needed),
+        refreshing the session while open; a client that does not take a snapshot within
+        ``ws_send_timeout_s`` is closed with 1013."""
         if not _origin_ok(ws.headers.get("origin"), ws.headers.get("host"),
                           cfg.allowed_origins):
             await ws.close(code=1008, reason="foreign origin")
@@ -256,11 +291,18 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
         sid = ws.cookies.get(COOKIE)
         with contextlib.suppress(WebSocketDisconnect, RuntimeError):
             deadline = time.monotonic()
-            while sessions.valid(sid):
-                async with asyncio.timeout(5.0):
-                    await ws.send_text(service.snapshot().model_dump_json())
-                deadline = max(deadline + period_s, time.monotonic())
-                await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+            try:
+                while sessions.refresh(sid):
+                    async with asyncio.timeout(cfg.ws_send_timeout_s):
+                        await ws.send_text(service.snapshot().model_dump_json())
+                    deadline = max(deadline + period_s, time.monotonic())
+                    await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+            except TimeoutError:
+                log.warning("panel.ws_slow_client", timeout_s=cfg.ws_send_timeout_s)
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(1.0):
+                        await ws.close(code=1013, reason="client too slow")
+                return
             await ws.close(code=1008, reason="session ended")
 
     index = cfg.web_dir / "index.html"

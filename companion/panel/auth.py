@@ -20,7 +20,9 @@ def token_matches(given: str, expected: str) -> bool:
 
 @dataclass
 class Sessions:
-    """Session id → expiry (monotonic s)."""
+    """Session id → expiry (monotonic s). A session lasts ``ttl_s`` from its last
+    :meth:`refresh` (the state WebSocket refreshes it while open, ``GET /api/session``
+    too), so an open panel is never logged out mid-flight."""
 
     ttl_s: float
     clock: Callable[[], float]
@@ -44,6 +46,14 @@ class Sessions:
             return False
         return True
 
+    def refresh(self, sid: str | None) -> bool:
+        """Extend a valid session to ``ttl_s`` from now; False (nothing done) if it ended."""
+        if not self.valid(sid):
+            return False
+        assert sid is not None
+        self._expiry[sid] = self.clock() + self.ttl_s
+        return True
+
     def close(self, sid: str | None) -> None:
         if sid:
             self._expiry.pop(sid, None)
@@ -51,31 +61,53 @@ class Sessions:
 
 @dataclass
 class LoginLimiter:
-    """At most ``max_failures`` failed logins per client in ``window_s``."""
+    """At most ``max_failures`` failed logins per client, and ``max_total`` from all
+    clients together, in any ``window_s``. Stamps older than the window are dropped, and so
+    are clients left with none, so memory stays bounded by ``max_total`` clients (a client
+    is only counted while the limiter lets it try)."""
 
     max_failures: int
     window_s: float
     clock: Callable[[], float]
+    max_total: int = 50
     _fails: dict[str, deque[float]] = field(default_factory=dict)
+    _all: deque[float] = field(default_factory=deque)
 
-    def _recent(self, client: str) -> deque[float]:
-        q = self._fails.setdefault(client, deque())
-        now = self.clock()
-        while q and q[0] <= now - self.window_s:
-            q.popleft()
-        return q
+    def _prune(self, now: float) -> None:
+        horizon = now - self.window_s
+        while self._all and self._all[0] <= horizon:
+            self._all.popleft()
+        for client in [c for c, q in self._fails.items() if not q or q[-1] <= horizon]:
+            del self._fails[client]
+        for q in self._fails.values():
+            while q[0] <= horizon:
+                q.popleft()
 
     def blocked_for_s(self, client: str) -> float:
         """0 if the client may try; else seconds until it may."""
-        q = self._recent(client)
-        if len(q) < self.max_failures:
-            return 0.0
-        return max(0.0, q[0] + self.window_s - self.clock())
+        now = self.clock()
+        self._prune(now)
+        wait_s = 0.0
+        q = self._fails.get(client)
+        if q is not None and len(q) >= self.max_failures:
+            wait_s = q[len(q) - self.max_failures] + self.window_s - now
+        if len(self._all) >= self.max_total:
+            wait_s = max(wait_s, self._all[len(self._all) - self.max_total] + self.window_s - now)
+        return max(0.0, wait_s)
 
-    def failed(self, client: str) -> None:
-        self._recent(client).append(self.clock())
-        if len(self._fails) > 10_000:          # bound memory under a flood of addresses
-            self._fails = {k: v for k, v in self._fails.items() if v}
+    def failed(self, client: str) -> int:
+        """Count a wrong token; returns the client's failures within the window."""
+        now = self.clock()
+        self._prune(now)
+        q = self._fails.setdefault(client, deque())
+        q.append(now)
+        self._all.append(now)
+        return len(q)
 
     def succeeded(self, client: str) -> None:
         self._fails.pop(client, None)
+
+    @property
+    def clients(self) -> int:
+        """Clients with a failure within the window (after the last prune)."""
+        return len(self._fails)

@@ -55,5 +55,5 @@ async def _run(settings: Settings, panel: PanelSettings) -> None:
             loop.add_signal_handler(sig, task.cancel if task else lambda: None)
     with contextlib.suppress(asyncio.CancelledError):
         async with PanelServer(svc, panel) as p:
-            print(f"panel:  {p.url}\ntoken:  {p.token}", flush=True)
+            print(f"{p.banner()}\ntoken:  {p.token}", flush=True)
             await svc.run()

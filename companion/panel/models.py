@@ -6,8 +6,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictStr
 
-__all__ = ["ConfigView", "Geometry", "LoginRequest", "RecordDetail", "SelectRequest",
-           "SessionView", "StartRequest", "SuccessGrid"]
+__all__ = ["ConfigView", "Geometry", "LoginRequest", "PanelLimits", "RecordDetail",
+           "SelectRequest", "SessionView", "StartRequest", "SuccessGrid"]
 
 
 def _json_integer(v: Any) -> Any:
@@ -56,6 +56,21 @@ class Geometry(BaseModel):
     ready_y_max_m: float
     ready_h_min_m: float
     ready_h_max_m: float
+
+
+class PanelLimits(BaseModel):
+    """The limits the page judges its readouts and its own data by (from the settings)."""
+
+    heartbeat_timeout_s: float
+    """MAVLink readout red when the autopilot heartbeat is older (watchdog limit)."""
+    cable_stale_s: float
+    """Cable-pose readout red when the pose is older (watchdog limit)."""
+    wind_max_age_s: float
+    """The autopilot's WIND older than this is not used for gating."""
+    tick_max_age_s: float
+    """The control loop's last tick older than this: everything shown is stale."""
+    receive_stale_s: float
+    """No WebSocket message for this long: everything shown is stale."""
 
 
 class SuccessGrid(BaseModel):

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
+import socket
+import struct
+import sys
 from typing import TYPE_CHECKING
 
 import uvicorn
@@ -14,7 +18,30 @@ from companion.panel.settings import PanelSettings
 if TYPE_CHECKING:
     from companion.service import CompanionService
 
-__all__ = ["PanelServer"]
+__all__ = ["PanelServer", "lan_addresses"]
+
+_ANY = ("0.0.0.0", "::", "")
+_SIOCGIFADDR = 0x8915                            # Linux ioctl: an interface's IPv4 address
+
+
+def lan_addresses() -> list[str]:
+    """This machine's non-loopback IPv4 addresses, best effort and offline: every
+    interface's address (Linux) and the one a default route would use (no packet sent)."""
+    found: set[str] = set()
+    if sys.platform == "linux":
+        import fcntl
+
+        with contextlib.suppress(OSError), socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for _, name in socket.if_nameindex():
+                with contextlib.suppress(OSError):
+                    req = struct.pack("256s", name.encode()[:15])
+                    found.add(socket.inet_ntoa(fcntl.ioctl(s.fileno(), _SIOCGIFADDR, req)[20:24]))
+    with contextlib.suppress(OSError), socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.connect(("192.0.2.1", 9))              # TEST-NET-1: a UDP connect sends nothing
+        found.add(s.getsockname()[0])
+    usable = [a for a in found if not ipaddress.ip_address(a).is_loopback
+              and not ipaddress.ip_address(a).is_unspecified]
+    return sorted(usable, key=ipaddress.ip_address)
 
 
 class _Server(uvicorn.Server):
@@ -43,9 +70,25 @@ class PanelServer:
 
     @property
     def url(self) -> str:
+        """A URL this machine reaches the panel at (loopback when bound to any interface)."""
         host = self.settings.host
-        shown = "127.0.0.1" if host in ("0.0.0.0", "::", "") else host
+        shown = "127.0.0.1" if host in _ANY else host
         return f"http://{shown}:{self.port}/"
+
+    def banner(self, addresses: list[str] | None = None) -> str:
+        """Where the tablet reaches the panel, for the console: bound to any interface,
+        the LAN addresses (``addresses``, default :func:`lan_addresses`) first."""
+        host = self.settings.host
+        if host not in _ANY:
+            return f"panel:  {self.url}"
+        lan = lan_addresses() if addresses is None else addresses
+        urls = [f"http://{a}:{self.port}/" for a in lan]
+        if not urls:
+            return (f"panel:  {self.url}  (listening on any interface, {host or '0.0.0.0'}: "
+                    f"no LAN address found, use this machine's address, port {self.port})")
+        others = " ".join([*urls[1:], self.url])
+        return (f"panel:  {urls[0]}  (listening on any interface, {host}; "
+                f"also {others})")
 
     @property
     def port(self) -> int:

@@ -34,7 +34,14 @@ class PanelSettings(BaseSettings):
     login_max_failures: int = Field(5, ge=1, le=100)
     login_window_s: float = Field(60.0, gt=0.0)
     """At most ``login_max_failures`` wrong tokens per client in this window, then 429."""
+    login_max_failures_total: int = Field(50, ge=1, le=10_000)
+    """At most this many wrong tokens from all clients together in the window, then 429 for
+    every login (an address-spraying guesser; a logged-in panel keeps working)."""
     ws_rate_hz: float = Field(15.0, ge=10.0, le=20.0)
+    ws_send_timeout_s: float = Field(5.0, gt=0.0, le=30.0)
+    """A WebSocket client that does not take a snapshot within this is closed (1013)."""
+    stale_after_s: float = Field(0.6, ge=0.2, le=5.0)
+    """The page shows its data as stale after this long without a WebSocket message."""
     web_dir: Path = DEFAULT_WEB_DIR
 
     @model_validator(mode="after")

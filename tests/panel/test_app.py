@@ -248,3 +248,138 @@ def test_handlers_run_on_the_event_loop_not_a_thread_pool(service: CompanionServ
         assert inspect.iscoroutinefunction(route.endpoint), route.path
         for dep in route.dependant.dependencies:
             assert dep.call is None or inspect.iscoroutinefunction(dep.call), route.path
+
+
+def test_no_docs_page_only_the_local_schema(client: TestClient) -> None:
+    """No Swagger/ReDoc page (they load scripts from a CDN that the CSP refuses and the
+    field network lacks); the OpenAPI JSON is served locally and points nowhere else."""
+    for path in ("/api/docs", "/api/redoc", "/docs", "/redoc", "/api/docs/oauth2-redirect"):
+        assert client.get(path).status_code == 404, path
+    r = client.get("/api/openapi.json")
+    assert r.status_code == 200
+    assert "default-src 'self'" in r.headers["content-security-policy"]
+    assert "http://" not in r.text
+    assert "https://" not in r.text
+    assert "/api/openapi.json" in r.json()["info"]["description"]
+
+
+def test_wrong_tokens_are_logged(client: TestClient) -> None:
+    """Each wrong token logs panel.login_failed with the client and its count; a refused
+    (rate-limited) attempt logs panel.login_blocked."""
+    from structlog.testing import capture_logs
+
+    with capture_logs() as logs:
+        for _ in range(5):
+            client.post("/api/login", json={"token": "wrong"})
+        client.post("/api/login", json={"token": TOKEN})
+    failed = [e for e in logs if e["event"] == "panel.login_failed"]
+    assert [e["failures"] for e in failed] == [1, 2, 3, 4, 5]
+    assert all(e["client"] == "testclient" and e["log_level"] == "warning" for e in failed)
+    assert [e["event"] for e in logs][-1] == "panel.login_blocked"
+
+
+def test_all_clients_together_are_rate_limited(service: CompanionService) -> None:
+    """Wrong tokens from many addresses count against one global cap too (429 for all)."""
+    app = create_app(service, panel_settings(login_max_failures_total=3))
+    for k in range(3):
+        with TestClient(app, headers=HEADERS, client=(f"10.0.0.{k}", 4000)) as c:
+            assert c.post("/api/login", json={"token": "x"}).status_code == 401
+    with TestClient(app, headers=HEADERS, client=("10.0.0.99", 4000)) as c:
+        assert c.post("/api/login", json={"token": TOKEN}).status_code == 429
+
+
+def test_the_open_websocket_keeps_the_session_alive(service: CompanionService) -> None:
+    """While the state stream is open the session does not expire (a long flight never
+    logs the pilot out); GET /api/session extends it too and re-sets the cookie."""
+    now = [0.0]
+    app = create_app(service, panel_settings(session_ttl_s=10.0), clock=lambda: now[0])
+    with TestClient(app, headers=HEADERS) as c:
+        assert c.post("/api/login", json={"token": TOKEN}).status_code == 200
+        with c.websocket_connect("/ws/state") as ws:
+            ws.receive_text()
+            for t in (8.0, 16.0, 24.0):
+                now[0] = t
+                time.sleep(0.3)                     # loop turns (15 Hz) at this time ran
+                for _ in range(3):
+                    ws.receive_text()
+        assert c.get("/api/state").status_code == 200          # 24 s > ttl after login
+        now[0] = 32.0
+        r = c.get("/api/session")
+        assert r.status_code == 200
+        assert "max-age=10" in r.headers["set-cookie"].lower()
+        now[0] = 40.0
+        assert c.get("/api/state").status_code == 200
+        now[0] = 55.0
+        assert c.get("/api/state").status_code == 401          # idle past the ttl: ended
+
+
+def test_limits_come_from_the_settings(authed: TestClient, service: CompanionService) -> None:
+    """The page's readout limits are the watchdog settings, not numbers in panel.js."""
+    lim = authed.get("/api/limits").json()
+    w = service.settings.watchdogs
+    assert lim["heartbeat_timeout_s"] == w.heartbeat_timeout_s
+    assert lim["cable_stale_s"] == w.cable_stale_s
+    assert lim["tick_max_age_s"] == pytest.approx(0.2)
+    assert lim["receive_stale_s"] == pytest.approx(0.6)
+    assert lim["wind_max_age_s"] > 0
+    js = authed.get("/assets/panel.js").text
+    for key in ("heartbeat_timeout_s", "cable_stale_s", "wind_max_age_s", "tick_max_age_s",
+                "receive_stale_s"):
+        assert f"limits.{key}" in js, key
+
+
+def test_a_slow_websocket_client_is_closed_cleanly(service: CompanionService) -> None:
+    """A client that never takes a snapshot is closed with 1013 after ws_send_timeout_s:
+    no TimeoutError escapes the handler (no traceback, no 1011)."""
+    import asyncio
+
+    app = create_app(service, panel_settings(ws_send_timeout_s=0.05))
+    sid = app.state.sessions.open()
+    scope = {"type": "websocket", "asgi": {"version": "3.0"}, "scheme": "ws",
+             "path": "/ws/state", "raw_path": b"/ws/state", "root_path": "",
+             "query_string": b"", "server": ("testserver", 80),
+             "client": ("127.0.0.1", 5000), "subprotocols": [],
+             "headers": [(b"host", b"testserver"), (b"cookie", f"{COOKIE}={sid}".encode())]}
+    sent: list[dict[str, object]] = []
+
+    async def receive() -> dict[str, object]:
+        if not sent:
+            return {"type": "websocket.connect"}
+        await asyncio.sleep(3600)
+        return {"type": "websocket.disconnect", "code": 1000}
+
+    async def send(message: dict[str, object]) -> None:
+        sent.append(message)
+        if message["type"] == "websocket.send":
+            await asyncio.sleep(3600)                   # the client's buffer is full
+
+    async def main() -> None:
+        async with asyncio.timeout(5.0):
+            await app(scope, receive, send)
+
+    asyncio.run(main())
+    assert [m["type"] for m in sent] == ["websocket.accept", "websocket.send",
+                                         "websocket.close"]
+    assert sent[-1]["code"] == 1013
+
+
+def test_page_markup_for_gloves_sunlight_and_screen_readers(client: TestClient) -> None:
+    """ABORT sits outside the panel and the login overlay (never hidden with them); zoom
+    is allowed; the stale banner is an alert; the strategies are toggle buttons; the slider
+    is a focusable role=slider; the glove-sized targets and 100dvh are in the CSS."""
+    html = client.get("/").text
+    abort_at = html.index('id="abort"')
+    assert abort_at < html.index('id="login"') < html.index('id="panel"')
+    assert 'id="panel" class="panel" hidden' not in html
+    assert "user-scalable" not in html
+    assert 'id="stale" class="stale" data-testid="stale" role="alert"' in html
+    assert "radiogroup" not in html
+    assert html.count('aria-pressed="') == 2
+    assert 'role="slider" tabindex="0"' in html
+    css = client.get("/assets/panel.css").text
+    strat = css[css.index(".strat {"):]
+    assert "min-height: 64px" in strat[:strat.index("}")]
+    assert "100dvh" in css
+    assert "@media (max-width: 1100px), (max-height: 680px)" in css
+    greyed = css[css.index("body.is-stale"):].split("{")[0]
+    assert ".readouts" not in greyed                 # stale readouts go red, not grey

@@ -60,3 +60,50 @@ def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     generated = PanelSettings().with_token().token
     assert generated is not None
     assert len(generated.get_secret_value()) >= 12
+
+
+def test_refresh_extends_a_session_but_not_an_ended_one() -> None:
+    """refresh() moves the expiry to ttl from now; an expired or closed session stays gone."""
+    now = [0.0]
+    s = Sessions(10.0, lambda: now[0])
+    a, b = s.open(), s.open()
+    now[0] = 8.0
+    assert s.refresh(a)
+    now[0] = 15.0
+    assert s.valid(a)
+    assert not s.refresh(b)
+    assert not s.valid(b)
+    s.close(a)
+    assert not s.refresh(a)
+    assert not s.refresh(None)
+
+
+def test_limiter_prunes_clients_whose_failures_expired() -> None:
+    """Addresses whose failures all left the window are forgotten, not kept as empty
+    deques (memory stays bounded under a flood of addresses)."""
+    now = [0.0]
+    lim = LoginLimiter(3, 10.0, lambda: now[0], max_total=10_000)
+    for k in range(500):
+        lim.failed(f"10.0.{k // 256}.{k % 256}")
+    assert lim.clients == 500
+    now[0] = 11.0
+    lim.failed("10.9.9.9")
+    assert lim.clients == 1
+    now[0] = 30.0
+    assert lim.blocked_for_s("10.9.9.9") == 0.0
+    assert lim.clients == 0
+
+
+def test_limiter_caps_failures_from_all_clients() -> None:
+    """Past max_total failures in the window, every address is blocked until the oldest
+    of them leaves the window; one failure per address cannot get around it."""
+    now = [0.0]
+    lim = LoginLimiter(5, 60.0, lambda: now[0], max_total=20)
+    for k in range(20):
+        now[0] = float(k)
+        assert lim.blocked_for_s(f"10.0.0.{k}") == 0.0
+        lim.failed(f"10.0.0.{k}")
+    assert lim.blocked_for_s("10.0.0.200") == pytest.approx(60.0 - 19.0)
+    assert lim.clients <= 20
+    now[0] = 60.5                           # the first failure has left the window
+    assert lim.blocked_for_s("10.0.0.200") == 0.0
