@@ -220,47 +220,81 @@ class CompanionService(LandingFlow, ServiceViews):
 
     def _last_words(self) -> None:
         """Stop commanding before the link goes: while a landing is active and the autopilot
-        is (or may be) in GUIDED, a zero setpoint and the handback mode (LAND when already on
-        the conductor). Called by the link as it is shut down, while its transport is still
-        open, and again (if not yet sent) when the service has stopped."""
+        is (or may be) in GUIDED, a zero setpoint and the handback mode — the one already
+        being requested when a handback is under way (LAND on the conductor), LAND when
+        landed, else the handback plan's first (BRAKE if the plan cannot be made); while
+        still engaging out of GUIDED, the pilot's previous mode (cancels the GUIDED asked
+        for). Called by the link as it is shut down, while its transport is still open, and
+        again (if not yet done) when the service has stopped. Each send stands alone: a
+        failure in one never holds back the others."""
         if self._last_words_sent is not None:
             return
         if self.activity not in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
                                  Activity.HANDING_BACK):
             return
+        self._last_words_sent = (False, None)             # once, even if what follows raises
         mode = self._mode()
-        if mode not in (None, CopterMode.GUIDED) and self.activity is not Activity.ENGAGING:
+        in_guided = mode in (None, CopterMode.GUIDED)
+        target: int | None
+        if not in_guided and self.activity is Activity.ENGAGING:
+            before = self._attempt.mode_before if self._attempt is not None else ""
+            try:
+                target = CopterMode.by_name(before)
+            except KeyError:
+                target = None
+        elif not in_guided:
             self._last_words_sent = (None, None)          # not flying our setpoints
-            return                                        # (ENGAGING: GUIDED may follow)
-        target = (CopterMode.LAND if self.activity is Activity.LANDED
-                  else self._handback_modes()[0])
-        before = self.sent_total
-        self._send_zero()
-        zero_ok = self.sent_total > before
-        mode_ok = self.link.send(self.endpoint.set_mode(target))
-        self._last_words_sent = (zero_ok, mode_name(target) if mode_ok else None)
+            return
+        elif self._handback is not None:
+            target = self._handback.modes[0]
+        elif self.activity is Activity.LANDED:
+            target = CopterMode.LAND
+        else:
+            target = None                                 # the plan, after the zero
+        zero_ok: bool | None = None
+        if in_guided and target != CopterMode.LAND:
+            before_n = self.sent_total
+            try:
+                self._send_zero()
+            except Exception:
+                self._log.exception("service.last_zero_failed")
+            zero_ok = self.sent_total > before_n
+        if target is None and in_guided:
+            try:
+                target = self._handback_modes()[0]
+            except Exception:
+                self._log.exception("service.handback_plan_failed")
+                target = CopterMode.BRAKE
+        mode_ok = False
+        if target is not None:
+            try:
+                mode_ok = self.link.send(self.endpoint.set_mode(target))
+            except Exception:
+                self._log.exception("service.last_mode_failed")
+        self._last_words_sent = (zero_ok if zero_ok is not None else mode_ok,
+                                 mode_name(target) if mode_ok and target is not None else None)
 
     def _stop_commanding_on_exit(self) -> None:
-        if self.activity in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
-                             Activity.HANDING_BACK):
-            self._last_words()
-            zero_ok, mode_sent = self._last_words_sent or (False, None)
-            if zero_ok is None:
-                text = ("service stopped during a landing; the vehicle was already out of "
-                        "GUIDED: nothing sent")
-            elif zero_ok and mode_sent:
-                text = (f"service stopped during a landing: zero setpoint and {mode_sent} "
-                        "sent")
-            else:
-                text = ("service stopped during a landing: the link was already down, "
-                        "nothing could be sent; the autopilot's GUIDED timeout stops the "
-                        "vehicle: take control")
-            self._decide("service.stopping_mid_landing", activity=self.activity.value,
-                         zero_setpoint_sent=zero_ok, mode_sent=mode_sent, text=text)
-            if zero_ok is False or (zero_ok and mode_sent is None):
-                self._log.error("service.stop_not_sent", text=text)
-            self._finish("service_stopped")
-        self.recorder.flush_sync()
+        try:
+            if self.activity in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
+                                 Activity.HANDING_BACK):
+                self._last_words()
+                sent, mode_sent = self._last_words_sent or (False, None)
+                if sent is None:
+                    text = ("service stopped during a landing; the vehicle was already out "
+                            "of GUIDED: nothing sent")
+                elif sent and mode_sent:
+                    text = f"service stopped during a landing: stop and {mode_sent} sent"
+                else:
+                    text = ("service stopped during a landing: the link was already down, "
+                            "nothing could be sent; the autopilot's GUIDED timeout stops the "
+                            "vehicle: take control")
+                    self._log.error("service.stop_not_sent", text=text)
+                self._decide("service.stopping_mid_landing", activity=self.activity.value,
+                             stop_sent=sent, mode_sent=mode_sent, text=text)
+                self._finish("service_stopped")
+        finally:
+            self.recorder.flush_sync()                    # what was written is never lost
 
     async def _control_loop(self) -> None:
         period = self._period_s
@@ -303,19 +337,29 @@ class CompanionService(LandingFlow, ServiceViews):
             await asyncio.sleep(0)              # never starve the other tasks
 
     def _tick_failed(self, now: float) -> None:
-        """A tick raised: a defect, not a condition of flight. Stop commanding and hand back
-        at once (the safe reaction to anything unclear); a tick that keeps failing ends the
-        service, which comes back idle under its supervisor."""
+        """A tick raised: a defect, not a condition of flight. Stop commanding at once (a zero
+        setpoint first, whatever else fails) and hand back; a tick that keeps failing ends
+        the service, which comes back idle under its supervisor."""
         self.tick_errors += 1
         self._tick_errors_in_row += 1
         self._log.exception("loop.tick_failed", activity=self.activity.value,
                             in_a_row=self._tick_errors_in_row, total=self.tick_errors)
-        if self.activity in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED):
-            self._latch_cause("tick_error")
-            self._set_outcome("aborted")
+        act = self.activity
+        guided = self._mode() in (None, CopterMode.GUIDED)
+        if act in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED):
             try:
-                self._start_handback(now, "control tick failed",
-                                     land=self.activity is Activity.LANDED)
+                if guided and act is not Activity.LANDED:
+                    self._send_zero()
+                self._latch_cause("tick_error")
+                self._set_outcome("aborted")
+                if act is Activity.ENGAGING and not guided:
+                    # as a cancelled start: ask nothing of the pilot's mode; a GUIDED that
+                    # still arrives is handed back by the idle path
+                    self._guided_grace_until = now + 3.0
+                    self._end_attempt(now, "tick_error")
+                else:
+                    self._start_handback(now, "control tick failed",
+                                         land=act is Activity.LANDED)
             except Exception:
                 self._log.exception("loop.handback_failed")
                 raise

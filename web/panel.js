@@ -29,12 +29,17 @@ const track = [];
 async function api(method, path, body) {
   // the custom header is the CSRF guard: a cross-site page cannot send it
   const opts = { method, headers: { "X-Linelander-Panel": "1" }, credentials: "same-origin" };
-  if (AbortSignal.timeout) { opts.signal = AbortSignal.timeout(FETCH_TIMEOUT_MS); }
+  // a timeout on every request, also where AbortSignal.timeout is missing (older WebViews):
+  // a hung fetch on a dead link must not hold back the ABORT retries
+  const ctl = new AbortController();
+  const timer = setTimeout(() => ctl.abort(), FETCH_TIMEOUT_MS);
+  opts.signal = ctl.signal;
   if (body !== undefined) {
     opts.headers["Content-Type"] = "application/json";
     opts.body = JSON.stringify(body);
   }
-  const r = await fetch(path, opts);
+  let r;
+  try { r = await fetch(path, opts); } finally { clearTimeout(timer); }
   if (r.status === 401 && path !== "/api/login") { showLogin("Session ended: log in again"); }
   return r;
 }
@@ -460,6 +465,7 @@ async function requestStart() {
   el.addEventListener("keydown", (ev) => {
     if (["ArrowRight", "ArrowUp"].includes(ev.key)) {
       ev.preventDefault();
+      if (ev.repeat) { return; }          // a held key is not four deliberate presses
       const blocked = startBlocked();
       if (blocked) { place(0); startMsg(`cannot start: ${blocked}`, true); return; }
       place(x + max() / STEPS);

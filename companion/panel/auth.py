@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hmac
+import math
 import secrets
 from collections import deque
 from collections.abc import Callable
@@ -64,13 +65,18 @@ class LoginLimiter:
     """At most ``max_failures`` failed logins per client, and ``max_total`` from all
     clients together, in any ``window_s``. Stamps older than the window are dropped, and so
     are clients left with none, so memory stays bounded by ``max_total`` clients (a client
-    is only counted while the limiter lets it try)."""
+    is only counted while the limiter lets it try). An address that logged in with the
+    right token within ``trusted_s`` (the pilot's tablet) is exempt from the global cap —
+    still not from its own limit — so failures sprayed from elsewhere cannot lock the pilot
+    out of the panel (and out of ABORT)."""
 
     max_failures: int
     window_s: float
     clock: Callable[[], float]
     max_total: int = 50
+    trusted_s: float = 86_400.0
     _fails: dict[str, deque[float]] = field(default_factory=dict)
+    _trusted: dict[str, float] = field(default_factory=dict)
     _all: deque[float] = field(default_factory=deque)
 
     def _prune(self, now: float) -> None:
@@ -91,7 +97,8 @@ class LoginLimiter:
         q = self._fails.get(client)
         if q is not None and len(q) >= self.max_failures:
             wait_s = q[len(q) - self.max_failures] + self.window_s - now
-        if len(self._all) >= self.max_total:
+        trusted = now - self._trusted.get(client, -math.inf) <= self.trusted_s
+        if len(self._all) >= self.max_total and not trusted:
             wait_s = max(wait_s, self._all[len(self._all) - self.max_total] + self.window_s - now)
         return max(0.0, wait_s)
 
@@ -106,6 +113,7 @@ class LoginLimiter:
 
     def succeeded(self, client: str) -> None:
         self._fails.pop(client, None)
+        self._trusted[client] = self.clock()
 
     @property
     def clients(self) -> int:

@@ -284,7 +284,7 @@ async def test_service_stopped_mid_landing_hands_back(tmp_path: Path, broker: in
     _ticks, decisions, saved = load_record(folder)
     assert saved["outcome"] == "service_stopped"
     (stop,) = [d for d in decisions if d["event"] == "service.stopping_mid_landing"]
-    assert stop["zero_setpoint_sent"] is True
+    assert stop["stop_sent"] is True
     assert stop["mode_sent"] in ("LOITER", "BRAKE")
 
 
@@ -366,3 +366,27 @@ async def test_a_fault_on_the_conductor_asks_for_land(tmp_path: Path, broker: in
         res = await finished(svc, 5.0)
         assert res["abort_cause"] == ("heartbeat_lost" if fault == "heartbeat"
                                       else "telemetry_stale")
+
+
+async def test_stopped_while_handing_back_on_the_conductor_keeps_land(
+        tmp_path: Path, broker: int) -> None:
+    """Landed and holding, the heartbeat goes: the companion asks for LAND and, with no
+    heartbeat to confirm it, keeps the handback open. Stopped then, its last words repeat
+    LAND — never the BRAKE/LOITER of an airborne handback, which would lift it off."""
+    vehicle = vehicle_name()
+    async with FakeFcu(vehicle=vehicle, start_e_m=0.3, start_h_m=1.6) as fcu:
+        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle,
+                                             control={"landed_policy": "hold"}),
+                               notifier=SystemdNotifier(environ={}))
+        async with running(svc):
+            await landing(svc, "TSLS")
+            await wait_for(lambda: svc.activity is Activity.LANDED, 40.0, "LANDED",
+                           poll_s=0.05)
+            fcu.send_heartbeat = False
+            await wait_for(lambda: fcu.state.mode == LAND, 3.0, "LAND requested")
+            assert svc.activity is Activity.HANDING_BACK
+            n_cmds = len(fcu.commands)
+        await wait_for(lambda: len(fcu.commands) > n_cmds, 2.0, "the last words")
+        modes = [int(p[1]) for _, c, p in fcu.commands[n_cmds:] if c == 176]   # DO_SET_MODE
+        assert modes == [LAND]
+        assert fcu.state.mode == LAND

@@ -107,3 +107,20 @@ def test_limiter_caps_failures_from_all_clients() -> None:
     assert lim.clients <= 20
     now[0] = 60.5                           # the first failure has left the window
     assert lim.blocked_for_s("10.0.0.200") == 0.0
+
+
+def test_the_pilots_tablet_is_not_locked_out_by_sprayed_failures() -> None:
+    """Failures sprayed from many addresses reach the global cap: a stranger is blocked, but
+    the address that logged in with the right token earlier may still try (its own
+    per-client limit still applies)."""
+    now = [0.0]
+    lim = LoginLimiter(3, 60.0, lambda: now[0], max_total=10)
+    lim.succeeded("10.0.0.5")                            # the pilot's tablet, this morning
+    now[0] = 3600.0
+    for k in range(10):
+        lim.failed(f"10.0.1.{k}")
+    assert lim.blocked_for_s("10.0.2.1") > 0.0
+    assert lim.blocked_for_s("10.0.0.5") == 0.0
+    for _ in range(3):
+        lim.failed("10.0.0.5")
+    assert lim.blocked_for_s("10.0.0.5") > 0.0
