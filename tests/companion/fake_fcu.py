@@ -83,6 +83,7 @@ class FakeFcu:
         self.rng = np.random.default_rng(seed)
         self.guid_timeout_s = guid_timeout_s
         self.refuse_modes = set(refuse_modes)
+        self.ignore_modes: set[int] = set()   # DO_SET_MODE to these: no change, no ACK
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.mav.robust_parsing = True
         self.port = 0
@@ -200,6 +201,9 @@ class FakeFcu:
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
             params = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
             self.commands.append((t, m.command, params))
+            if (m.command == mavlink.MAV_CMD_DO_SET_MODE
+                    and int(params[1]) in self.ignore_modes):
+                return                              # a lost command: nothing, not even an ACK
             result = self._command(m.command, params)
             self._send(self.mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(),
                                                    m.get_srcComponent()))

@@ -15,7 +15,7 @@ from companion.sdnotify import SystemdNotifier
 from companion.service import CompanionService
 from tests.companion.conftest import PrivateBroker, make_settings, running, vehicle_name, wait_for
 from tests.companion.fake_fcu import BRAKE, GUIDED, LAND, LOITER, FakeFcu
-from tests.companion.flight import after, assert_safe_end, flying, landing
+from tests.companion.flight import after, assert_safe_end, flying, landing, ready
 
 pytestmark = [pytest.mark.network, pytest.mark.asyncio]
 
@@ -390,3 +390,50 @@ async def test_stopped_while_handing_back_on_the_conductor_keeps_land(
         modes = [int(p[1]) for _, c, p in fcu.commands[n_cmds:] if c == 176]   # DO_SET_MODE
         assert modes == [LAND]
         assert fcu.state.mode == LAND
+
+
+async def test_a_failing_tick_while_engaging_leaves_the_pilots_mode(
+        tmp_path: Path, broker: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The start is accepted but GUIDED has not arrived (the request lost) when a tick
+    fails: like a cancelled start, the companion asks nothing of the pilot's LOITER — no
+    BRAKE, no setpoint — and ends the attempt."""
+    async with flying(tmp_path) as (fcu, svc):
+        fcu.ignore_modes = {GUIDED}
+        await ready(svc)
+        assert svc.request_start("TSLS").accepted
+        assert svc.activity is Activity.ENGAGING
+        n_cmds = len(fcu.commands)
+
+        def broken(*args, **kwargs):  # type: ignore[no-untyped-def]
+            raise RuntimeError("injected defect")
+
+        monkeypatch.setattr(svc.sensing, "update", broken)
+        await wait_for(lambda: svc.tick_errors > 0, 2.0, "the failing tick")
+        monkeypatch.undo()
+        res = await finished(svc, 3.0)
+        assert res["abort_cause"] == "tick_error"
+        modes = [int(p[1]) for _, c, p in fcu.commands[n_cmds:] if c == 176]   # DO_SET_MODE
+        assert set(modes) <= {GUIDED}
+        assert fcu.state.mode == LOITER
+        assert fcu.setpoints == []
+
+
+async def test_stopped_while_engaging_cancels_the_guided_request(tmp_path: Path,
+                                                                 broker: int) -> None:
+    """Stopped while waiting for a GUIDED that has not arrived: the last words ask for the
+    pilot's previous mode (LOITER), which cancels the pending GUIDED, and no setpoint."""
+    vehicle = vehicle_name()
+    async with FakeFcu(vehicle=vehicle) as fcu:
+        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle),
+                               notifier=SystemdNotifier(environ={}))
+        fcu.ignore_modes = {GUIDED}
+        async with running(svc):
+            await ready(svc)
+            assert svc.request_start("TSLS").accepted
+            assert svc.activity is Activity.ENGAGING
+            n_cmds = len(fcu.commands)
+        await wait_for(lambda: any(c == 176 and int(p[1]) == LOITER
+                                   for _, c, p in fcu.commands[n_cmds:]), 2.0,
+                       "the pilot's mode requested")
+        assert fcu.setpoints == []
+        assert fcu.state.mode == LOITER
