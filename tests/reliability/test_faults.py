@@ -186,14 +186,16 @@ async def test_cable_feed_fault_mid_descent(tmp_path: Path, private_broker: Priv
                                             fault: str, causes: set[str]) -> None:
     """The cable feed goes frozen, NaN, jumping or reports another conductor mid-descent:
     the companion aborts, climbs out blind and hands back; nothing lateral is commanded
-    on the corrupt feed."""
+    on the corrupt feed. (Should the simulator then stall for the heartbeat timeout — a
+    loaded CI machine has done it for 1.8 s — the climb-out ends in the heartbeat handback
+    instead: the attempt's outcome says so, its abort cause stays the feed's.)"""
     async with descending(tmp_path, private_broker, relay=True) as d:
         proxy, svc, relay, before = d.proxy, d.svc, d.relay, d.before
         assert relay is not None
         t_fault = time.monotonic()
         relay.fault = fault
         res = await ended(svc)
-        assert res["outcome"] == "aborted", res["outcome"]
+        assert res["outcome"] in ("aborted", "heartbeat_lost"), res["outcome"]
         cause = res["abort_cause"] or str(res["core_abort_reason"]).lower()
         assert cause in causes, (res["abort_cause"], res["core_abort_reason"])
         assert abort_t(res) - t_fault < 1.5, "slow to notice the feed fault"
