@@ -230,15 +230,29 @@ def settings_from_args(args: argparse.Namespace, *, epoch_unix_s: float | None =
                           stats_interval_s=max(args.stats_interval_s, 0.0))
 
 
+def warm_up(settings: ServerSettings) -> float:
+    """Compile (first run: about 16 s here) or load (about 0.3 s) the physics kernels on a
+    scratch world of the same configuration, so that the port opens only once the FCU can
+    answer: a client never meets a silent autopilot while numba compiles. Returns s."""
+    from sim_bridge.world import World
+
+    t0 = time.perf_counter()
+    World(settings.world).step(1)
+    return time.perf_counter() - t0
+
+
 async def _serve(settings: ServerSettings) -> None:
     import signal
 
+    from sim_bridge.log import get_logger
     from sim_bridge.server import SimServer
 
     task = asyncio.current_task()
     loop = asyncio.get_running_loop()
     if task is not None:  # SIGTERM (systemd, docker stop) shuts down cleanly, like Ctrl-C
         loop.add_signal_handler(signal.SIGTERM, task.cancel)
+    took_s = await asyncio.to_thread(warm_up, settings)
+    get_logger(vehicle=settings.vehicle).info("sim.kernels_ready", took_s=round(took_s, 2))
     async with SimServer(settings) as server:
         await server.serve_forever()
 

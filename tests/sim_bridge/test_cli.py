@@ -146,3 +146,35 @@ async def test_python_m_sim_bridge_serves_and_its_will_marks_it_dead() -> None:
                 proc.kill()
             async with asyncio.timeout(10):
                 await proc.wait()
+
+
+@pytest.mark.asyncio
+async def test_the_port_opens_only_after_the_kernels_are_ready(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``linelander sim`` compiles (or loads) the physics kernels before it listens: on a
+    fresh checkout that takes ~16 s, during which a connected client would otherwise meet
+    an autopilot with no heartbeat (the demo's ground station gave up after 15 s)."""
+    import sim_bridge.cli as cli
+    import sim_bridge.server
+
+    order: list[str] = []
+
+    class Server:
+        def __init__(self, settings: object) -> None:
+            order.append("construct")
+
+        async def __aenter__(self) -> Server:
+            order.append("listen")
+            return self
+
+        async def __aexit__(self, *exc: object) -> None:
+            order.append("close")
+
+        async def serve_forever(self) -> None:
+            order.append("serve")
+
+    real = cli.warm_up
+    monkeypatch.setattr(cli, "warm_up", lambda s: (order.append("warm"), real(s))[1])
+    monkeypatch.setattr(sim_bridge.server, "SimServer", Server)
+    await cli._serve(settings_from_args(build_parser().parse_args(["sim"])))
+    assert order == ["warm", "construct", "listen", "serve", "close"]
