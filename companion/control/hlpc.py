@@ -81,9 +81,6 @@ class HLPCParams:
     max_descent_m_s: float = 0.5
     max_yaw_rate_rad_s: float = 0.5
     max_along_m_s: float = 3.0
-    gain_matrix_t: np.ndarray = field(init=False, repr=False, compare=False)
-    """(9, 6) map from the kernel input rows to the command columns (derived; the kernel
-    uses its two-term form ``term_rows``, ``term_gains``)."""
     term_rows: np.ndarray = field(init=False, repr=False, compare=False)
     """(2, 6) kernel input row of each command column's two terms (derived)."""
     term_gains: np.ndarray = field(init=False, repr=False, compare=False)
@@ -113,10 +110,10 @@ class HLPCParams:
                        self.max_lateral_m_s, self.max_descent_m_s, self.max_yaw_rate_rad_s])
         lo = -hi
         lo[CMD_DN] = -self.max_climb_m_s
-        kt = np.ascontiguousarray(k.T)
-        # Each column has at most two terms (P and D): elementwise products and one sum,
-        # so a trajectory's command is bit-identical whatever the batch size (a BLAS
-        # product is not: its summation order and FMA use depend on N).
+        # k: (6, 9) map from the kernel input rows to the command columns. Each column has
+        # at most two terms (P and D): elementwise products and one sum, so a trajectory's
+        # command is bit-identical whatever the batch size (a BLAS product is not: its
+        # summation order and FMA use depend on N).
         rows = np.zeros((2, N_CMD), dtype=np.intp)
         gains = np.zeros((2, N_CMD))
         for c in range(N_CMD):
@@ -125,9 +122,8 @@ class HLPCParams:
                 raise AssertionError("an HLPC command column has more than two terms")
             rows[:len(nz), c] = nz
             gains[:len(nz), c] = k[c, nz]
-        for a in (kt, hi, lo, rows, gains):
+        for a in (hi, lo, rows, gains):
             a.setflags(write=False)
-        object.__setattr__(self, "gain_matrix_t", kt)
         object.__setattr__(self, "term_rows", rows)
         object.__setattr__(self, "term_gains", gains)
         object.__setattr__(self, "hi", hi)

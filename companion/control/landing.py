@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from companion.control.angles import TWO_PI
+from companion.control.angles import abs_wrap_pi_
 from companion.control.estimator import CableFrameState
 from companion.control.hlpc import CABLE, CMD_R, cable_to_body, heading_phasor, hlpc_kernel
 from companion.control.params import (
@@ -70,9 +70,6 @@ _GATE_ROWS = slice(N_PHASE_ROWS + GATE_CONDS[0], N_PHASE_ROWS + GATE_CONDS[-1] +
 _HELD_ROWS = slice(N_PHASE_ROWS + HELD_CONDS[0], N_PHASE_ROWS + HELD_CONDS[-1] + 1)
 _W_YAW, _W_E = 2, 8                            # rows of the HLPC work matrix
 _DEV_YAW = N_PHASE_ROWS + Cond.GATE_YAW_ERR    # the gate's yaw check in the window matrix
-_YAW_CLAMP = (2 * 2**20 + 1) * math.pi
-"""An odd multiple of π (≈ 6.6e6 rad): |yaw| beyond it (inf included) is clamped to it
-before the wrap, so it reads ≈ π off (fmod of inf would be NaN, with a warning)."""
 CLOCK_PHASE_T0, CLOCK_ENGAGED, CLOCK_LAST = range(3)
 """Columns of :attr:`LandingState.clock_s`."""
 
@@ -260,12 +257,8 @@ def step(params: LandingParams, state: LandingState, obs: Observations,
     dev = raw.take(p.window_rows, 0)
     np.subtract(dev, p.window_centre, out=dev)
     np.abs(dev, out=dev)
-    # The gate's yaw check sees the yaw error wrapped to [−π, π], as the HLPC does (fmod is
-    # exact: |ψ| <= π is left bit-for-bit as it is).
-    d = dev[_DEV_YAW]
-    np.minimum(d, _YAW_CLAMP, out=d)
-    np.fmod(d, TWO_PI, out=d)
-    np.fmin(d, TWO_PI - d, out=d)
+    # The gate's yaw check sees the yaw error wrapped to [−π, π], as the HLPC does.
+    abs_wrap_pi_(dev[_DEV_YAW])
     np.less_equal(dev, p.window_half, out=cond[:_N_WINDOWS])
     # Non-finite inputs (they trigger INVALID_INPUT) become zeros for the arithmetic below.
     np.copyto(raw[:_N_FLOAT], 0.0, where=~cond[_FINITE_ROWS])
@@ -293,8 +286,8 @@ def step(params: LandingParams, state: LandingState, obs: Observations,
     upd = flags[:, FLAG_UPD] if t_ok is None else flags[:, FLAG_UPD] & t_ok
     np.copyto(clock, t_col, where=upd)
     phase_new = info[:, INFO_PHASE]
-    new_state = LandingState(phase_new, state.strategy, clock,
-                             np.maximum(since.T, clock[:, :1]),
+    np.maximum(since, clock[:, CLOCK_PHASE_T0], out=since)   # never before the phase entry
+    new_state = LandingState(phase_new, state.strategy, clock, since.T,
                              np.maximum(state.abort_reason, info[:, INFO_ABORT]), rate_f)
     out = LandingOutputs(
         cable_to_body(cmd, rot), cmd[:, CMD_R], cmd[:, CABLE], phase_new,
