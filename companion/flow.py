@@ -143,8 +143,7 @@ class LandingFlow:
             if mode == CopterMode.GUIDED:
                 self._start_handback(now, "start cancelled by the pilot")
             else:
-                self._guided_grace_until = now + 3.0
-                self._end_attempt(now, "cancelled")
+                self._give_up_engaging(now, "cancelled")
             return False
         if not self._hb_fresh(now):
             self._heartbeat_lost(now)
@@ -161,8 +160,7 @@ class LandingFlow:
         if ack is not None and ack.result != mav.MAV_RESULT_ACCEPTED and mode != CopterMode.GUIDED:
             self._decide("landing.start_failed", result=ack.result,
                          text=f"the autopilot refused GUIDED (MAV_RESULT {ack.result})")
-            self._guided_grace_until = now + 3.0
-            self._end_attempt(now, "engage_failed")
+            self._give_up_engaging(now, "engage_failed")
             return False
         hb = self.store.heartbeat
         if mode == CopterMode.GUIDED and hb is not None and (
@@ -171,12 +169,17 @@ class LandingFlow:
         if now > a.engage_deadline_s:
             self._decide("landing.start_failed", text="GUIDED not confirmed by the heartbeat "
                          f"within {self.settings.watchdogs.mode_confirm_timeout_s} s")
-            self._guided_grace_until = now + 3.0
-            self._end_attempt(now, "engage_failed")
+            self._give_up_engaging(now, "engage_failed")
             return False
         if now - a.guided_requested_t_s >= 0.5:
             self._request_guided(now)
         return False
+
+    def _give_up_engaging(self, now: float, outcome: str) -> None:
+        """End an attempt still waiting for GUIDED, asking nothing of the pilot's mode; a
+        GUIDED that arrives within 3 s after all is handed back by :meth:`_idle`."""
+        self._guided_grace_until = now + 3.0
+        self._end_attempt(now, outcome)
 
     def _request_guided(self, now: float) -> None:
         a = self._attempt
@@ -320,9 +323,6 @@ class LandingFlow:
                           + ("LAND (on the conductor)" if landed else "handback"))
         self._set_outcome("heartbeat_lost")
         self._start_handback(now, "heartbeat lost", land=landed)
-
-    def _handback_modes(self, now: float | None = None) -> list[int]:
-        return self._handback_plan(self._clock() if now is None else now)[0]
 
     def _handback_plan(self, now: float) -> tuple[list[int], str | None]:
         """Modes to request, in order, and why LOITER was passed over (None if it was not):

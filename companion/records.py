@@ -146,7 +146,8 @@ class FlightRecorder:
     def tick(self, fields: dict[str, Any]) -> None:
         """A tick line in the active record."""
         if self.active is not None:
-            self.active.lines.append({"event": "tick", **fields})   # fresh values only
+            fields["event"] = "tick"            # taken over as it is: fresh values only
+            self.active.lines.append(fields)
 
     def finish(self, result: dict[str, Any]) -> None:
         """Close the active record with its result (written at the next flush)."""

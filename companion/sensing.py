@@ -66,7 +66,6 @@ class Sensing:
         self._est = init_estimator(1)
         self._last_scan: tuple[int, int] | None = None
         self._last_lp_t = -math.inf
-        self._pilot_rc = settings.control.pilot_rc_channel - 1
         self._log = structlog.get_logger("companion.sensing")
 
     def select(self, conductor_id: int | None) -> None:
@@ -169,7 +168,7 @@ class Sensing:
     def pilot_along(self, now: float, store: TelemetryStore) -> float:
         """The pitch stick as along-conductor velocity, m/s (0 when RC is stale or unused)."""
         c = self.settings.control
-        pwm = self._rc_us(now, store, self._pilot_rc + 1)
+        pwm = self._rc_us(now, store, self.settings.control.pilot_rc_channel)
         if pwm is None:
             return 0.0
         d = pwm - c.pilot_rc_trim_us

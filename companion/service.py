@@ -93,6 +93,9 @@ __all__ = ["CompanionService"]
 _STATS = 3000
 _TICK_ERRORS_FATAL = 3
 """Ticks failing in a row that end the service (its supervisor restarts it idle)."""
+_ATTEMPT_ACTIVE = frozenset({Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
+                             Activity.HANDING_BACK})
+"""Activities in which the vehicle may still be flying our setpoints (or about to)."""
 _DESCENDING = frozenset({Phase.APPROACH, Phase.DESCEND, Phase.TOUCHDOWN})
 """Phases that command a descent onto the conductor (contact may be inferred from a
 stalled descent)."""
@@ -229,8 +232,7 @@ class CompanionService(LandingFlow, ServiceViews):
         failure in one never holds back the others."""
         if self._last_words_sent is not None:
             return
-        if self.activity not in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
-                                 Activity.HANDING_BACK):
+        if self.activity not in _ATTEMPT_ACTIVE:
             return
         self._last_words_sent = (False, None)             # once, even if what follows raises
         mode = self._mode()
@@ -261,7 +263,7 @@ class CompanionService(LandingFlow, ServiceViews):
             zero_ok = self.sent_total > before_n
         if target is None and in_guided:
             try:
-                target = self._handback_modes()[0]
+                target = self._handback_plan(self._clock())[0][0]
             except Exception:
                 self._log.exception("service.handback_plan_failed")
                 target = CopterMode.BRAKE
@@ -276,8 +278,7 @@ class CompanionService(LandingFlow, ServiceViews):
 
     def _stop_commanding_on_exit(self) -> None:
         try:
-            if self.activity in (Activity.LANDING, Activity.ENGAGING, Activity.LANDED,
-                                 Activity.HANDING_BACK):
+            if self.activity in _ATTEMPT_ACTIVE:
                 self._last_words()
                 sent, mode_sent = self._last_words_sent or (False, None)
                 if sent is None:
@@ -353,10 +354,7 @@ class CompanionService(LandingFlow, ServiceViews):
                 self._latch_cause("tick_error")
                 self._set_outcome("aborted")
                 if act is Activity.ENGAGING and not guided:
-                    # as a cancelled start: ask nothing of the pilot's mode; a GUIDED that
-                    # still arrives is handed back by the idle path
-                    self._guided_grace_until = now + 3.0
-                    self._end_attempt(now, "tick_error")
+                    self._give_up_engaging(now, "tick_error")     # as a cancelled start
                 else:
                     self._start_handback(now, "control tick failed",
                                          land=act is Activity.LANDED)
@@ -552,12 +550,9 @@ class CompanionService(LandingFlow, ServiceViews):
 
     def _overrun(self, now: float, *, late: bool, compute_s: float) -> None:
         self.overruns += 1
-        win = self.settings.watchdogs.overrun_window_s
         self._overrun_times.append(now)
-        while self._overrun_times and self._overrun_times[0] < now - win:
-            self._overrun_times.popleft()
         self._log.warning("loop.overrun", late=late, compute_ms=round(compute_s * 1e3, 2),
-                          recent=len(self._overrun_times), total=self.overruns)
+                          recent=self._recent_overruns(now), total=self.overruns)
 
     # ---- activities ------------------------------------------------------------------------
 

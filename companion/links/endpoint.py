@@ -226,11 +226,6 @@ class Received(NamedTuple):
     """Every well-formed frame, from any system (for the .tlog)."""
 
 
-def _has_nan(event: Attitude | LocalPosition) -> bool:
-    values = (getattr(event, name) for name in event.__slots__)
-    return any(math.isnan(x) for v in values for x in (v if isinstance(v, tuple) else (v,)))
-
-
 def _finite(value: float, fallback: float = math.nan) -> float:
     v = float(value)
     return v if math.isfinite(v) else fallback
@@ -314,9 +309,6 @@ class MavlinkEndpoint:
                 continue
             if event is not None:
                 self.counters[f"rx_{type(event).__name__}"] += 1
-                if isinstance(event, (Attitude, LocalPosition)) and _has_nan(event):
-                    # passed on as NaN ("unknown"): the core refuses it (INVALID_INPUT)
-                    self.counters["rx_non_finite"] += 1
                 events.append(event)
         return Received(events, frames)
 
@@ -327,17 +319,22 @@ class MavlinkEndpoint:
         return Heartbeat(t_s, int(m.custom_mode), int(m.base_mode), int(m.system_status),
                          int(m.type))
 
-    @staticmethod
-    def _attitude(m: Any, t_s: float) -> Attitude:
-        return Attitude(t_s, m.time_boot_ms * 1e-3, _finite(m.roll), _finite(m.pitch),
-                        _finite(m.yaw), _finite(m.rollspeed), _finite(m.pitchspeed),
-                        _finite(m.yawspeed))
+    def _controller_inputs(self, *values: float) -> tuple[float, ...]:
+        """Attitude/position fields as floats, a non-finite one as NaN ("unknown": the core
+        refuses it, INVALID_INPUT) and the frame counted (``rx_non_finite``)."""
+        v = tuple(map(float, values))
+        if all(map(math.isfinite, v)):
+            return v
+        self.counters["rx_non_finite"] += 1
+        return tuple(x if math.isfinite(x) else math.nan for x in v)
 
-    @staticmethod
-    def _local_position(m: Any, t_s: float) -> LocalPosition:
-        return LocalPosition(t_s, m.time_boot_ms * 1e-3,
-                             (_finite(m.x), _finite(m.y), _finite(m.z)),
-                             (_finite(m.vx), _finite(m.vy), _finite(m.vz)))
+    def _attitude(self, m: Any, t_s: float) -> Attitude:
+        return Attitude(t_s, m.time_boot_ms * 1e-3, *self._controller_inputs(
+            m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed))
+
+    def _local_position(self, m: Any, t_s: float) -> LocalPosition:
+        x, y, z, vx, vy, vz = self._controller_inputs(m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        return LocalPosition(t_s, m.time_boot_ms * 1e-3, (x, y, z), (vx, vy, vz))
 
     @staticmethod
     def _rc_channels(m: Any, t_s: float) -> RcChannels:
