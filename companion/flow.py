@@ -108,7 +108,8 @@ class LandingFlow:
     _alert: str | None
     _last_reason_text: str
     _decide: Callable[..., None]
-    _send_setpoint: Callable[..., None]
+    _send_setpoint: Callable[..., bool]
+    _log: Any
     _telemetry_problem: Callable[[float], str | None]
 
     def _mode(self) -> int | None:
@@ -259,7 +260,7 @@ class LandingFlow:
         if self._abort_request is not None:
             self._abort_request = None
             self._latch_cause("pilot_request")
-            self._start_handback(now, "pilot abort after landing")
+            self._start_handback(now, "pilot abort after landing", land=False)
             return
         mode = self._mode()
         if not self._hb_fresh(now):
@@ -275,8 +276,7 @@ class LandingFlow:
             if mode == CopterMode.GUIDED and cause is not None:
                 # no telemetry to hold on: stop pushing, let LAND seat and disarm it
                 self._latch_cause(cause)
-                self._start_handback(now, f"{cause.replace('_', ' ')} while holding",
-                                     land=True)
+                self._start_handback(now, f"{cause.replace('_', ' ')} while holding")
             elif mode == CopterMode.GUIDED:
                 self._send_hold(now)
             else:
@@ -322,7 +322,7 @@ class LandingFlow:
                      text=f"autopilot heartbeat lost ({age:.2f} s): zero setpoint and "
                           + ("LAND (on the conductor)" if landed else "handback"))
         self._set_outcome("heartbeat_lost")
-        self._start_handback(now, "heartbeat lost", land=landed)
+        self._start_handback(now, "heartbeat lost")
 
     def _handback_plan(self, now: float) -> tuple[list[int], str | None]:
         """Modes to request, in order, and why LOITER was passed over (None if it was not):
@@ -341,9 +341,12 @@ class LandingFlow:
         if a is not None and a.outcome is None:
             a.outcome = outcome
 
-    def _start_handback(self, now: float, why: str, *, land: bool = False) -> None:
-        """Stop streaming; zero setpoint; request BRAKE/LOITER (LAND with ``land``: the
-        vehicle sits on the conductor) and watch for it."""
+    def _start_handback(self, now: float, why: str, *, land: bool | None = None) -> None:
+        """Stop streaming; zero setpoint; request BRAKE/LOITER and watch for it — LAND
+        when ``land``, by default when the vehicle sits on the conductor (LANDED): a
+        hovering handback there would lift it off."""
+        if land is None:
+            land = self.activity is Activity.LANDED
         self.activity = Activity.HANDING_BACK
         modes, not_loiter = ([CopterMode.LAND], None) if land else self._handback_plan(now)
         self._handback = Handback(modes)
@@ -357,19 +360,33 @@ class LandingFlow:
                      text=f"handing back ({why}): requesting {mode_name(self._handback.modes[0])}")
         self._send_handback_request(now)
 
-    def _send_handback_request(self, now: float) -> None:
-        hb = self._handback
+    def _send_handback_request(self, now: float,
+                               hb: Handback | None = None) -> tuple[bool | None, bool]:
+        """Request ``hb``'s (default: the handback under way) first mode, after a zero
+        setpoint while the autopilot is (or may be) in GUIDED and the mode is not LAND.
+        Each send stands alone: one that raises is logged and never holds back the other.
+        Returns (zero setpoint sent, None when none was due; mode request sent)."""
+        hb = hb or self._handback
         if hb is None:
-            return
-        mode = self._mode()
-        if hb.modes[0] != CopterMode.LAND and mode in (None, CopterMode.GUIDED):
-            self._send_zero()
-        self.link.send(self.endpoint.set_mode(hb.modes[0]))
+            return None, False
+        zero: bool | None = None
+        if hb.modes[0] != CopterMode.LAND and self._mode() in (None, CopterMode.GUIDED):
+            try:
+                zero = self._send_zero()
+            except Exception:
+                self._log.exception("handback.zero_failed")
+                zero = False
+        try:
+            sent = self.link.send(self.endpoint.set_mode(hb.modes[0]))
+        except Exception:
+            self._log.exception("handback.mode_failed")
+            sent = False
         hb.requested_t_s = now
         hb.sent += 1
+        return zero, sent
 
-    def _send_zero(self) -> None:
-        self._send_setpoint((0.0, 0.0, 0.0), 0.0, self._clock(), None)
+    def _send_zero(self) -> bool:
+        return self._send_setpoint((0.0, 0.0, 0.0), 0.0, self._clock(), None)
 
     def _handing_back(self, now: float) -> None:
         hb = self._handback

@@ -51,6 +51,7 @@ health, records).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import math
 import time
@@ -222,65 +223,44 @@ class CompanionService(LandingFlow, ServiceViews):
             self._stop_commanding_on_exit()
 
     def _last_words(self) -> None:
-        """Stop commanding before the link goes: while a landing is active and the autopilot
-        is (or may be) in GUIDED, a zero setpoint and the handback mode — the one already
-        being requested when a handback is under way (LAND on the conductor), LAND when
-        landed, else the handback plan's first (BRAKE if the plan cannot be made); while
-        still engaging out of GUIDED, the pilot's previous mode (cancels the GUIDED asked
-        for). Called by the link as it is shut down, while its transport is still open, and
-        again (if not yet done) when the service has stopped. Each send stands alone: a
-        failure in one never holds back the others."""
-        if self._last_words_sent is not None:
-            return
-        if self.activity not in _ATTEMPT_ACTIVE:
+        """Stop commanding before the link goes (called by the link as it is shut down,
+        while its transport is still open, and, if not yet done, when the service has
+        stopped). While the autopilot is (or may be) in GUIDED: the handback request —
+        the one under way, else LAND on the conductor, else the handback plan (BRAKE if no
+        plan can be made); while still engaging out of GUIDED: the pilot's previous mode,
+        which cancels the GUIDED asked for."""
+        if self._last_words_sent is not None or self.activity not in _ATTEMPT_ACTIVE:
             return
         self._last_words_sent = (False, None)             # once, even if what follows raises
-        mode = self._mode()
-        in_guided = mode in (None, CopterMode.GUIDED)
-        target: int | None
-        if not in_guided and self.activity is Activity.ENGAGING:
-            before = self._attempt.mode_before if self._attempt is not None else ""
-            try:
-                target = CopterMode.by_name(before)
-            except KeyError:
-                target = None
-        elif not in_guided:
-            self._last_words_sent = (None, None)          # not flying our setpoints
-            return
-        elif self._handback is not None:
-            target = self._handback.modes[0]
-        elif self.activity is Activity.LANDED:
-            target = CopterMode.LAND
+        if self._mode() in (None, CopterMode.GUIDED):
+            hb = self._handback or Handback(self._stop_modes())
+            zero, sent = self._send_handback_request(self._clock(), hb)
+            self._last_words_sent = (sent if zero is None else zero,
+                                     mode_name(hb.modes[0]) if sent else None)
+        elif self.activity is Activity.ENGAGING and self._attempt is not None:
+            with contextlib.suppress(KeyError):
+                before = CopterMode.by_name(self._attempt.mode_before)
+                if self.link.send(self.endpoint.set_mode(before)):
+                    self._last_words_sent = (True, mode_name(before))
         else:
-            target = None                                 # the plan, after the zero
-        zero_ok: bool | None = None
-        if in_guided and target != CopterMode.LAND:
-            before_n = self.sent_total
-            try:
-                self._send_zero()
-            except Exception:
-                self._log.exception("service.last_zero_failed")
-            zero_ok = self.sent_total > before_n
-        if target is None and in_guided:
-            try:
-                target = self._handback_plan(self._clock())[0][0]
-            except Exception:
-                self._log.exception("service.handback_plan_failed")
-                target = CopterMode.BRAKE
-        mode_ok = False
-        if target is not None:
-            try:
-                mode_ok = self.link.send(self.endpoint.set_mode(target))
-            except Exception:
-                self._log.exception("service.last_mode_failed")
-        self._last_words_sent = (zero_ok if zero_ok is not None else mode_ok,
-                                 mode_name(target) if mode_ok and target is not None else None)
+            self._last_words_sent = (None, None)          # not flying our setpoints
+
+    def _stop_modes(self) -> list[int]:
+        """Modes for a handback that was not under way when the service stops."""
+        if self.activity is Activity.LANDED:
+            return [CopterMode.LAND]
+        try:
+            return self._handback_plan(self._clock())[0]
+        except Exception:
+            self._log.exception("service.handback_plan_failed")
+            return [CopterMode.BRAKE]
 
     def _stop_commanding_on_exit(self) -> None:
         try:
             if self.activity in _ATTEMPT_ACTIVE:
                 self._last_words()
-                sent, mode_sent = self._last_words_sent or (False, None)
+                assert self._last_words_sent is not None       # set by _last_words above
+                sent, mode_sent = self._last_words_sent
                 if sent is None:
                     text = ("service stopped during a landing; the vehicle was already out "
                             "of GUIDED: nothing sent")
@@ -356,8 +336,7 @@ class CompanionService(LandingFlow, ServiceViews):
                 if act is Activity.ENGAGING and not guided:
                     self._give_up_engaging(now, "tick_error")     # as a cancelled start
                 else:
-                    self._start_handback(now, "control tick failed",
-                                         land=act is Activity.LANDED)
+                    self._start_handback(now, "control tick failed")
             except Exception:
                 self._log.exception("loop.handback_failed")
                 raise
@@ -557,7 +536,8 @@ class CompanionService(LandingFlow, ServiceViews):
     # ---- activities ------------------------------------------------------------------------
 
     def _send_setpoint(self, vel: tuple[float, float, float], yaw_rate: float, now: float,
-                       trigger_t: float | None) -> None:
+                       trigger_t: float | None) -> bool:
+        """Send one velocity setpoint; True if it went out."""
         att = self.store.attitude
         boot = att.time_boot_s + (now - att.t_s) if att is not None else 0.0
         try:
@@ -579,6 +559,8 @@ class CompanionService(LandingFlow, ServiceViews):
                 self._attempt.setpoints_sent += 1
             if trigger_t is not None:
                 self.latencies_s.append(t - trigger_t)
+            return True
+        return False
 
     def _record_tick(self, now: float, cable: CableFrameState, out: LandingOutputs,
                      meas: Any) -> None:
