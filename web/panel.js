@@ -59,6 +59,11 @@ function whenLoggedIn() {
   return loggedIn ? Promise.resolve() : new Promise((resolve) => { loginWaiters.push(resolve); });
 }
 
+async function loadLimits() {
+  const r = await api("GET", "/api/limits");
+  if (r.ok) { limits = await r.json(); }
+}
+
 async function showPanel() {
   loggedIn = true;
   $("login").hidden = true;
@@ -67,8 +72,7 @@ async function showPanel() {
   loginWaiters = [];
   waiting.forEach((resolve) => resolve());       // a pending ABORT goes out first
   try {
-    const [l, g] = await Promise.all([api("GET", "/api/limits"), api("GET", "/api/geometry")]);
-    if (l.ok) { limits = await l.json(); }
+    const [, g] = await Promise.all([loadLimits(), api("GET", "/api/geometry")]);
     if (g.ok) { geometry = await g.json(); }
   } catch (e) { /* no limits yet: the data is shown as stale and fetched again on connect */ }
   connect();
@@ -103,8 +107,7 @@ function abortMsg(text, bad) {
   el.textContent = text;
   el.hidden = !text;
   el.classList.toggle("bad", bad);
-  $("start-msg").textContent = text;
-  $("start-msg").classList.toggle("bad", bad);
+  startMsg(text, bad);
 }
 
 async function abort() {
@@ -150,10 +153,7 @@ function scheduleReconnect() {
 function connect() {
   if (!loggedIn) { return; }
   if (ws) { ws.onclose = null; ws.close(); }
-  if (!limits) {
-    api("GET", "/api/limits").then(async (r) => { if (r.ok) { limits = await r.json(); } })
-      .catch(() => {});
-  }
+  if (!limits) { loadLimits().catch(() => {}); }
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   ws = new WebSocket(`${proto}//${location.host}/ws/state`);
   ws.onopen = () => { backoffMs = 250; };
@@ -164,8 +164,7 @@ function connect() {
   };
   ws.onclose = async () => {
     ws = null;
-    const r = await fetch("/api/session", { credentials: "same-origin" }).catch(() => null);
-    if (r && r.status === 401) { showLogin("Session ended: log in again"); return; }
+    await api("GET", "/api/session").catch(() => null);   // a 401 shows the login
     if (loggedIn) { scheduleReconnect(); }
   };
 }
@@ -206,23 +205,28 @@ function beep() {
 const LIVE_READOUTS = ["ro-wind", "ro-mav", "ro-mqtt", "ro-cable"];
 const valueBad = {};
 function applyBad(stale) {
-  for (const id of [...LIVE_READOUTS, "ro-sp"]) {
-    const old = stale && LIVE_READOUTS.includes(id);
-    $(id).classList.toggle("bad", Boolean(valueBad[id]) || old);
-    $(id).classList.toggle("old", old);
+  for (const id of LIVE_READOUTS) {
+    $(id).classList.toggle("bad", Boolean(valueBad[id]) || stale);
+    $(id).classList.toggle("old", stale);
   }
 }
 
-setInterval(() => {
+// the stale banner, the greying, the readouts and the slider, from one staleText()
+function refreshStale() {
   const text = staleText();
   const stale = text !== null;
-  if (stale && !wasStale && state && loggedIn) { beep(); }
-  wasStale = stale;
   $("stale").hidden = !stale;
   if (stale && $("stale").textContent !== text) { $("stale").textContent = text; }
   document.body.classList.toggle("is-stale", stale);
   applyBad(stale);
-  updateSlider();
+  updateSlider(stale);
+  return stale;
+}
+
+setInterval(() => {
+  const stale = refreshStale();
+  if (stale && !wasStale && state && loggedIn) { beep(); }
+  wasStale = stale;
 }, 200);
 
 // ---- rendering ----------------------------------------------------------------------------
@@ -263,12 +267,11 @@ function render() {
 
   const w = s.wind;
   // which estimate the gating uses, and how old the autopilot's is
-  const apFresh = limits && w.autopilot_age_s !== null && w.autopilot_age_s <= limits.wind_max_age_s;
   const source = w.own_settled && w.own_m_s === w.used_m_s ? "own" :
     w.autopilot_age_s === null ? "" : `AP ${fmt(w.autopilot_age_s, 1)} s old`;
   $("wind").textContent = w.used_m_s === null ? "no estimate" :
     `${fmt(w.used_m_s * 3.6, 1)} km/h (max ${fmt(w.limit_m_s * 3.6, 0)})` + (source ? ` · ${source}` : "");
-  setBad("ro-wind", w.used_m_s === null || w.used_m_s > w.limit_m_s || (!w.own_settled && !apFresh));
+  setBad("ro-wind", w.used_m_s === null || w.used_m_s > w.limit_m_s);
   const l = s.links;
   const hbOk = Boolean(limits) && l.mavlink_connected && l.heartbeat_age_s !== null &&
     l.heartbeat_age_s < limits.heartbeat_timeout_s;
@@ -300,8 +303,7 @@ function render() {
     box.classList.add(est.low >= 0.8 ? "go" : est.probability < 0.5 ? "nogo" : "maybe");
   }
 
-  applyBad(isStale());
-  updateSlider();
+  refreshStale();
 
   const now = s.t_s;
   if (s.pose.y_m !== null && s.pose.h_m !== null) { track.push([now, s.pose.y_m, s.pose.h_m]); }
@@ -384,15 +386,15 @@ document.querySelectorAll(".strat").forEach((b) => b.addEventListener("click", (
 }));
 
 // why a start may not begin now (null: it may)
-function startBlocked() {
+function startBlocked(stale = isStale()) {
   if (!loggedIn) { return "not logged in"; }
-  if (isStale()) { return "data is stale"; }
+  if (stale) { return "data is stale"; }
   if (!state || state.activity !== "idle") { return "not idle"; }
   return null;
 }
 
-function updateSlider() {
-  const blocked = startBlocked();
+function updateSlider(stale) {
+  const blocked = startBlocked(stale);
   $("slider").classList.toggle("disabled", blocked !== null);
   $("slider").setAttribute("aria-disabled", String(blocked !== null));
 }

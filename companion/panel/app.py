@@ -67,8 +67,6 @@ CSRF_HEADER, CSRF_VALUE = "X-Linelander-Panel", "1"
 set it without a CORS preflight, which this app never grants (CSRF guard on top of the
 SameSite=Strict cookie)."""
 _LOOPBACK = frozenset({"127.0.0.1", "::1", "localhost", "testclient"})
-_WIND_MAX_AGE_S = 5.0
-"""companion.sensing uses the autopilot's WIND for gating while it is at most this old."""
 _CSP = ("default-src 'self'; connect-src 'self'; img-src 'self' data:; style-src 'self'; "
         "script-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
 
@@ -164,12 +162,11 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
         response.delete_cookie(COOKIE, path="/")
         return SessionView(authenticated=False)
 
-    @app.get("/api/session", tags=["session"], dependencies=authed, responses={401: {}})
-    async def whoami(request: Request, response: Response) -> SessionView:
+    @app.get("/api/session", tags=["session"], responses={401: {}})
+    async def whoami(response: Response, sid: str = Depends(session)) -> SessionView:
         """200 while the session is valid; extends it and re-sets its cookie."""
-        sid = request.cookies.get(COOKIE)
+        # a default, not Annotated[...]: postponed annotations cannot see the local `session`
         if sessions.refresh(sid):
-            assert sid is not None
             set_cookie(response, sid)
         return SessionView(authenticated=True)
 
@@ -216,7 +213,6 @@ def create_app(service: CompanionService, settings: PanelSettings | None = None,
         w = service.settings.watchdogs
         return PanelLimits(
             heartbeat_timeout_s=w.heartbeat_timeout_s, cable_stale_s=w.cable_stale_s,
-            wind_max_age_s=_WIND_MAX_AGE_S,
             tick_max_age_s=max(0.2, 5.0 / service.settings.control.rate_hz),
             receive_stale_s=cfg.stale_after_s)
 

@@ -83,11 +83,12 @@ class LoginLimiter:
         horizon = now - self.window_s
         while self._all and self._all[0] <= horizon:
             self._all.popleft()
-        for client in [c for c, q in self._fails.items() if not q or q[-1] <= horizon]:
-            del self._fails[client]
-        for q in self._fails.values():
-            while q[0] <= horizon:
+        for client in list(self._fails):
+            q = self._fails[client]
+            while q and q[0] <= horizon:
                 q.popleft()
+            if not q:
+                del self._fails[client]
 
     def blocked_for_s(self, client: str) -> float:
         """0 if the client may try; else seconds until it may."""

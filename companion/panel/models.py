@@ -65,8 +65,6 @@ class PanelLimits(BaseModel):
     """MAVLink readout red when the autopilot heartbeat is older (watchdog limit)."""
     cable_stale_s: float
     """Cable-pose readout red when the pose is older (watchdog limit)."""
-    wind_max_age_s: float
-    """The autopilot's WIND older than this is not used for gating."""
     tick_max_age_s: float
     """The control loop's last tick older than this: everything shown is stale."""
     receive_stale_s: float

@@ -321,10 +321,10 @@ def test_limits_come_from_the_settings(authed: TestClient, service: CompanionSer
     assert lim["cable_stale_s"] == w.cable_stale_s
     assert lim["tick_max_age_s"] == pytest.approx(0.2)
     assert lim["receive_stale_s"] == pytest.approx(0.6)
-    assert lim["wind_max_age_s"] > 0
+    assert set(lim) == {"heartbeat_timeout_s", "cable_stale_s", "tick_max_age_s",
+                        "receive_stale_s"}
     js = authed.get("/assets/panel.js").text
-    for key in ("heartbeat_timeout_s", "cable_stale_s", "wind_max_age_s", "tick_max_age_s",
-                "receive_stale_s"):
+    for key in ("heartbeat_timeout_s", "cable_stale_s", "tick_max_age_s", "receive_stale_s"):
         assert f"limits.{key}" in js, key
 
 
