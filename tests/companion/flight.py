@@ -15,17 +15,25 @@ from tests.companion.fake_fcu import GUIDED, FakeFcu, Setpoint
 
 
 @contextlib.asynccontextmanager
+async def serving(fcu: FakeFcu, tmp_path: Path, *, mqtt_port: int = 1883,
+                  notifier: SystemdNotifier | None = None, **sections: dict[str, Any]
+                  ) -> AsyncIterator[CompanionService]:
+    """A service connected to ``fcu`` and running for the block (the FCU outlives it)."""
+    svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=fcu.vehicle,
+                                         mqtt_port=mqtt_port, **sections),
+                           notifier=notifier)
+    async with running(svc):
+        yield svc
+
+
+@contextlib.asynccontextmanager
 async def flying(tmp_path: Path, *, mqtt_port: int = 1883, fcu: dict[str, Any] | None = None,
                  notifier: SystemdNotifier | None = None, **sections: dict[str, Any]
                  ) -> AsyncIterator[tuple[FakeFcu, CompanionService]]:
     """A fake FCU hovering in the ready zone and a service connected to it, ready to start."""
-    vehicle = vehicle_name()
-    async with FakeFcu(mqtt_port=mqtt_port, vehicle=vehicle, **(fcu or {})) as f:
-        svc = CompanionService(make_settings(tmp_path, port=f.port, vehicle=vehicle,
-                                             mqtt_port=mqtt_port, **sections),
-                               notifier=notifier or SystemdNotifier(environ={}))
-        async with running(svc):
-            yield f, svc
+    async with FakeFcu(mqtt_port=mqtt_port, vehicle=vehicle_name(), **(fcu or {})) as f, \
+            serving(f, tmp_path, mqtt_port=mqtt_port, notifier=notifier, **sections) as svc:
+        yield f, svc
 
 
 async def ready(svc: CompanionService, timeout_s: float = 8.0) -> None:

@@ -11,13 +11,24 @@ import pytest
 
 from companion.api import Activity
 from companion.records import load_record
-from companion.sdnotify import SystemdNotifier
 from companion.service import CompanionService
-from tests.companion.conftest import PrivateBroker, make_settings, running, vehicle_name, wait_for
+from tests.companion.conftest import PrivateBroker, make_settings, vehicle_name, wait_for
 from tests.companion.fake_fcu import BRAKE, GUIDED, LAND, LOITER, FakeFcu
-from tests.companion.flight import after, assert_safe_end, flying, landing, ready
+from tests.companion.flight import (
+    after,
+    assert_safe_end,
+    flying,
+    landing,
+    last_mode_change,
+    ready,
+    serving,
+)
 
 pytestmark = [pytest.mark.network, pytest.mark.asyncio]
+
+
+def _raise(*args, **kwargs):  # type: ignore[no-untyped-def]
+    raise RuntimeError("injected defect")
 
 
 def abort_time(svc) -> float:  # type: ignore[no-untyped-def]
@@ -114,8 +125,7 @@ async def test_mqtt_disconnect_aborts(tmp_path: Path, private_broker: PrivateBro
 async def test_telemetry_stale_aborts(tmp_path: Path, broker: int) -> None:
     """ATTITUDE/LOCAL_POSITION_NED stop while heartbeats continue: abort and handback
     (at the production limit, 0.2 s; the other tests run with 0.5 s)."""
-    async with flying(tmp_path, watchdogs={"overrun_abort_count": 1000,
-                                           "telemetry_stale_s": 0.2}) as (fcu, svc):
+    async with flying(tmp_path, watchdogs={"telemetry_stale_s": 0.2}) as (fcu, svc):
         await landing(svc)
         fcu.send_telemetry = False
         res = await finished(svc)
@@ -262,17 +272,14 @@ async def test_publisher_offline_aborts(tmp_path: Path, broker: int) -> None:
 async def test_service_stopped_mid_landing_hands_back(tmp_path: Path, broker: int) -> None:
     """SIGTERM (the service task cancelled) mid-landing: before the MAVLink link closes,
     a zero setpoint and the handback mode go out on it, and the record says they did."""
-    vehicle = vehicle_name()
-    async with FakeFcu(vehicle=vehicle) as fcu:
-        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle),
-                               notifier=SystemdNotifier(environ={}))
-        async with running(svc):
+    async with FakeFcu(vehicle=vehicle_name()) as fcu:
+        async with serving(fcu, tmp_path) as svc:
             await landing(svc)
             await wait_for(lambda: len(fcu.setpoints) > 10, 2.0, "setpoints streaming")
             assert fcu.state.mode == GUIDED
             t_stop = fcu.now()
         await wait_for(lambda: fcu.state.mode != GUIDED, 2.0, "the handback mode")
-        t_change, mode, by = fcu.mode_changes[-1]
+        t_change, mode, by = last_mode_change(fcu)
         assert by == "command"
         assert mode in (LOITER, BRAKE)
         last = fcu.setpoints[-1]
@@ -320,17 +327,12 @@ async def test_a_tick_that_keeps_failing_ends_the_service(tmp_path: Path, broker
     the service with the error (its supervisor restarts it idle); nothing streams on."""
     vehicle = vehicle_name()
     async with FakeFcu(vehicle=vehicle) as fcu:
-        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle),
-                               notifier=SystemdNotifier(environ={}))
+        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle))
         task = asyncio.create_task(svc.run())
         try:
             await landing(svc)
             await wait_for(lambda: len(fcu.setpoints) > 10, 2.0, "setpoints streaming")
-
-            def broken(*args, **kwargs):  # type: ignore[no-untyped-def]
-                raise RuntimeError("injected defect")
-
-            monkeypatch.setattr(svc.sensing, "update", broken)
+            monkeypatch.setattr(svc.sensing, "update", _raise)
             t0 = fcu.now()
             with pytest.raises(ExceptionGroup) as info:
                 async with asyncio.timeout(5.0):
@@ -359,7 +361,7 @@ async def test_a_fault_on_the_conductor_asks_for_land(tmp_path: Path, broker: in
         else:
             fcu.send_telemetry = False
         await wait_for(lambda: fcu.state.mode != GUIDED, 3.0, "a mode change")
-        t_change, mode, by = fcu.mode_changes[-1]
+        t_change, mode, by = last_mode_change(fcu)
         assert (mode, by) == (LAND, "command")
         assert not after(fcu, t_change + 0.05)
         fcu.send_heartbeat = fcu.send_telemetry = True
@@ -373,12 +375,8 @@ async def test_stopped_while_handing_back_on_the_conductor_keeps_land(
     """Landed and holding, the heartbeat goes: the companion asks for LAND and, with no
     heartbeat to confirm it, keeps the handback open. Stopped then, its last words repeat
     LAND — never the BRAKE/LOITER of an airborne handback, which would lift it off."""
-    vehicle = vehicle_name()
-    async with FakeFcu(vehicle=vehicle, start_e_m=0.3, start_h_m=1.6) as fcu:
-        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle,
-                                             control={"landed_policy": "hold"}),
-                               notifier=SystemdNotifier(environ={}))
-        async with running(svc):
+    async with FakeFcu(vehicle=vehicle_name(), start_e_m=0.3, start_h_m=1.6) as fcu:
+        async with serving(fcu, tmp_path, control={"landed_policy": "hold"}) as svc:
             await landing(svc, "TSLS")
             await wait_for(lambda: svc.activity is Activity.LANDED, 40.0, "LANDED",
                            poll_s=0.05)
@@ -403,11 +401,7 @@ async def test_a_failing_tick_while_engaging_leaves_the_pilots_mode(
         assert svc.request_start("TSLS").accepted
         assert svc.activity is Activity.ENGAGING
         n_cmds = len(fcu.commands)
-
-        def broken(*args, **kwargs):  # type: ignore[no-untyped-def]
-            raise RuntimeError("injected defect")
-
-        monkeypatch.setattr(svc.sensing, "update", broken)
+        monkeypatch.setattr(svc.sensing, "update", _raise)
         await wait_for(lambda: svc.tick_errors > 0, 2.0, "the failing tick")
         monkeypatch.undo()
         res = await finished(svc, 3.0)
@@ -422,12 +416,9 @@ async def test_stopped_while_engaging_cancels_the_guided_request(tmp_path: Path,
                                                                  broker: int) -> None:
     """Stopped while waiting for a GUIDED that has not arrived: the last words ask for the
     pilot's previous mode (LOITER), which cancels the pending GUIDED, and no setpoint."""
-    vehicle = vehicle_name()
-    async with FakeFcu(vehicle=vehicle) as fcu:
-        svc = CompanionService(make_settings(tmp_path, port=fcu.port, vehicle=vehicle),
-                               notifier=SystemdNotifier(environ={}))
+    async with FakeFcu(vehicle=vehicle_name()) as fcu:
         fcu.ignore_modes = {GUIDED}
-        async with running(svc):
+        async with serving(fcu, tmp_path) as svc:
             await ready(svc)
             assert svc.request_start("TSLS").accepted
             assert svc.activity is Activity.ENGAGING

@@ -205,25 +205,28 @@ class TestTime:
         assert _phase(out) == Phase.IDLE
         np.testing.assert_array_equal(new.clock_s, state.clock_s)
 
-    @pytest.mark.parametrize("t", [[29.0, 31.0], (29.0, 31.0), np.array([29.0, 31.0]),
-                                   np.array([29.0, 31.0], dtype=np.float32)])
-    def test_array_like_time(self, t):
-        """t_s may be any array-like of N times (list, tuple, other float dtype)."""
-        state = start(Phase.ALIGN, n=2)
-        new, out = step(P, state, obs(2), t)
-        ref, ref_out = step(P, state, obs(2), np.array([29.0, 31.0]))
-        assert [Phase(int(v)) for v in out.phase] == [Phase.ALIGN, Phase.ABORT]
+    @pytest.mark.parametrize(("n", "t", "ref_t"), [
+        (2, [29.0, 31.0], np.array([29.0, 31.0])),
+        (2, (29.0, 31.0), np.array([29.0, 31.0])),
+        (2, np.array([29.0, 31.0]), np.array([29.0, 31.0])),
+        (2, np.array([29.0, 31.0], dtype=np.float32), np.array([29.0, 31.0])),
+        (1, np.array(0.5), 0.5),
+        (1, np.float32(0.5), 0.5),
+        (1, np.array([0.5]), 0.5),
+    ])
+    def test_array_like_time(self, n, t, ref_t):
+        """t_s may be any array-like of N times (list, tuple, other float dtype); a 0-d
+        array or numpy scalar t_s is the same as a float."""
+        if n == 2:
+            state, observed = start(Phase.ALIGN, n=2), obs(2)
+        else:
+            state, observed = start(Phase.GATE), gate_obs()
+        new, out = step(P, state, observed, t)
+        ref, ref_out = step(P, state, observed, ref_t)
+        if n == 2:
+            assert [Phase(int(v)) for v in out.phase] == [Phase.ALIGN, Phase.ABORT]
         for a, b in zip((*new, *out), (*ref, *ref_out), strict=True):
             np.testing.assert_array_equal(a, b)
-
-    def test_scalar_array_time(self):
-        """A 0-d array or numpy scalar t_s is the same as a float."""
-        state = start(Phase.GATE)
-        ref = step(P, state, gate_obs(), 0.5)
-        for t in (np.array(0.5), np.float32(0.5), np.array([0.5])):
-            got = step(P, state, gate_obs(), t)
-            for a, b in zip((*got[0], *got[1]), (*ref[0], *ref[1]), strict=True):
-                np.testing.assert_array_equal(a, b)
 
 
 class TestPlausibility:

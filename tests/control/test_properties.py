@@ -158,19 +158,16 @@ def test_step_yaw_wrap_is_continuous_across_pi(yaw, k, phase):
     assert wrapped.gate_pass[0, g] == base.gate_pass[0, g]
 
 
-@settings(max_examples=50, deadline=None)
-@given(ds=st.lists(observation_dicts(floats=st.floats(-3, 3)), min_size=2, max_size=6),
-       data=st.data())
-def test_batch_of_n_equals_n_batches_of_one(ds, data):
-    """Stepping N trajectories together equals stepping each alone, over several ticks."""
+def _assert_batch_equals_singles(ds, codes, strats, times, check_out=None):
+    """Step the N trajectories of ``ds`` together and each alone at ``times``: every
+    per-trajectory output and the whole state of the batch equal those of the singles."""
     n = len(ds)
-    codes = [data.draw(phases) for _ in range(n)]
-    strats = [data.draw(strategies) for _ in range(n)]
     batch = _state(codes, strats, 0.0)
     singles = [_state([codes[i]], [strats[i]], 0.0) for i in range(n)]
-    for k in range(4):
-        t = 0.3 * k
+    for t in times:
         batch, out = step(P, batch, _obs(ds), t)
+        if check_out is not None:
+            check_out(out)
         for i in range(n):
             singles[i], oi = step(P, singles[i], _obs([ds[i]]), t)
             for a, b in zip(out, oi, strict=True):
@@ -180,6 +177,17 @@ def test_batch_of_n_equals_n_batches_of_one(ds, data):
                     np.testing.assert_array_equal(a[i:i + 1], b)
             for a, b in zip(batch, singles[i], strict=True):
                 np.testing.assert_array_equal(np.asarray(a)[i:i + 1], b)
+
+
+@settings(max_examples=50, deadline=None)
+@given(ds=st.lists(observation_dicts(floats=st.floats(-3, 3)), min_size=2, max_size=6),
+       data=st.data())
+def test_batch_of_n_equals_n_batches_of_one(ds, data):
+    """Stepping N trajectories together equals stepping each alone, over several ticks."""
+    n = len(ds)
+    codes = [data.draw(phases) for _ in range(n)]
+    strats = [data.draw(strategies) for _ in range(n)]
+    _assert_batch_equals_singles(ds, codes, strats, [0.3 * k for k in range(4)])
 
 
 def test_large_batch_equals_singles_bit_for_bit():
@@ -194,14 +202,8 @@ def test_large_batch_equals_singles_bit_for_bit():
            "h_m": float(rng.uniform(1.0, 3.0))} for _ in range(n)]
     codes = rng.choice([Phase.APPROACH, Phase.ALIGN, Phase.GATE], n).tolist()
     strats = [Strategy.DLS if c == Phase.APPROACH else Strategy.TSLS for c in codes]
-    batch = _state(codes, strats, 0.0)
-    singles = [_state([codes[i]], [strats[i]], 0.0) for i in range(n)]
-    for k in range(3):
-        batch, out = step(P, batch, _obs(ds), 0.02 * k)
+
+    def steering(out):
         assert np.isin(out.phase, [Phase.APPROACH, Phase.ALIGN, Phase.GATE]).mean() > 0.9
-        for i in range(n):
-            singles[i], oi = step(P, singles[i], _obs([ds[i]]), 0.02 * k)
-            for a, b in zip((*batch, *out), (*singles[i], *oi), strict=True):
-                a = np.asarray(a)
-                if a.ndim and a.shape[0] == n:
-                    np.testing.assert_array_equal(a[i:i + 1], b)
+
+    _assert_batch_equals_singles(ds, codes, strats, [0.02 * k for k in range(3)], steering)

@@ -1,5 +1,6 @@
 """deploy/compose.yaml as compose reads it: its variable interpolation and the variables of
-deploy/env.example (shared by test_compose.py and test_image_recipe.py)."""
+deploy/env.example (shared by test_compose.py and test_image_recipe.py), and Mosquitto's
+config format (shared by test_compose.py and test_host_install.py)."""
 
 from __future__ import annotations
 
@@ -51,3 +52,14 @@ def load_compose(env: dict[str, str] | None = None) -> dict[str, Any]:
     """compose.yaml, YAML merge keys resolved, interpolated with ``env`` (env.example's)."""
     return interpolate(yaml.safe_load(COMPOSE.read_text()),
                        env_example() if env is None else env)
+
+
+def mosquitto_options(text: str) -> dict[str, list[str]]:
+    """A Mosquitto config's options: each name with the values it is given, in order
+    (comments and blank lines skipped)."""
+    out: dict[str, list[str]] = {}
+    for line in text.splitlines():
+        words = line.split(None, 1)
+        if words and not words[0].startswith("#"):
+            out.setdefault(words[0], []).append(words[1] if len(words) > 1 else "")
+    return out

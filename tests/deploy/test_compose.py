@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 import yaml
 
-from tests.deploy.compose_env import COMPOSE, ROOT, env_example, interpolate, load_compose
+from tests.deploy.compose_env import COMPOSE, ROOT, env_example, load_compose, mosquitto_options
 
 SCHEMA = Path(__file__).with_name("compose_spec.json")
 """The Compose Specification schema, vendored from the docker-compose 1.29.2 wheel
@@ -57,11 +57,14 @@ def test_the_schema_catches_a_broken_file(compose: dict[str, Any]) -> None:
     assert not validator.is_valid(bad)
 
 
-def test_a_missing_secret_is_refused_at_interpolation() -> None:
-    """Without MQTT_COMPANION_PASSWORD the file does not interpolate (compose refuses too)."""
-    env = {k: v for k, v in env_example().items() if k != "MQTT_COMPANION_PASSWORD"}
-    with pytest.raises(KeyError, match="MQTT_COMPANION_PASSWORD"):
-        interpolate(yaml.safe_load(COMPOSE.read_text()), env)
+@pytest.mark.parametrize("name", ["MQTT_COMPANION_PASSWORD", "MQTT_HEALTH_PASSWORD"])
+def test_a_missing_secret_is_refused_at_interpolation(name: str) -> None:
+    """Without MQTT_COMPANION_PASSWORD, or MQTT_HEALTH_PASSWORD, the file does not
+    interpolate (compose refuses too): no silent default that the broker would refuse
+    forever."""
+    env = {k: v for k, v in env_example().items() if k != name}
+    with pytest.raises(KeyError, match=name):
+        load_compose(env)
 
 
 @pytest.mark.parametrize(("profile", "expected"), [
@@ -224,30 +227,13 @@ def test_broker_health_check_gets_the_variables_it_uses(compose: dict[str, Any],
     assert argv[argv.index("-t") + 1] == "$SYS/broker/uptime"
 
 
-def test_broker_health_password_is_required() -> None:
-    """Without MQTT_HEALTH_PASSWORD the file does not interpolate: no silent default that
-    the broker would refuse forever."""
-    env = {k: v for k, v in env_example().items() if k != "MQTT_HEALTH_PASSWORD"}
-    with pytest.raises(KeyError, match="MQTT_HEALTH_PASSWORD"):
-        load_compose(env)
-
-
-def _mosquitto_options(text: str) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {}
-    for line in text.splitlines():
-        words = line.split(None, 1)
-        if words and not words[0].startswith("#"):
-            out.setdefault(words[0], []).append(words[1] if len(words) > 1 else "")
-    return out
-
-
 @pytest.mark.parametrize("service", ["mosquitto", "mosquitto-field"])
 def test_brokers_mount_what_their_config_reads(compose: dict[str, Any], service: str) -> None:
     """Each broker mounts mosquitto.conf, the conf.d it includes, and the password file and
     ACL at the paths conf.d/linelander.conf names."""
     mounts = {v.split(":")[1]: v.split(":")[0] for v in compose["services"][service]["volumes"]}
-    main = _mosquitto_options((ROOT / "deploy" / "mosquitto" / "mosquitto.conf").read_text())
-    snippet = _mosquitto_options(MOSQUITTO_SNIPPET.read_text())
+    main = mosquitto_options((ROOT / "deploy" / "mosquitto" / "mosquitto.conf").read_text())
+    snippet = mosquitto_options(MOSQUITTO_SNIPPET.read_text())
     assert mounts["/mosquitto/config/mosquitto.conf"] == "./mosquitto/mosquitto.conf"
     (include_dir,) = main["include_dir"]
     assert mounts[include_dir.rstrip("/")] == "./mosquitto/conf.d"
@@ -309,7 +295,6 @@ def test_field_profile_needs_no_bench_secret() -> None:
     """Compose interpolates every service before it picks a profile: a field .env without
     the bench-only simulator password must still interpolate (the bench sim gets "" and
     refuses to start, loudly)."""
-    doc = yaml.safe_load(COMPOSE.read_text())
     field_env = {k: v for k, v in env_example().items() if k != "MQTT_LIDAR_PASSWORD"}
-    out = interpolate(doc, field_env)
+    out = load_compose(field_env)
     assert out["services"]["sim"]["environment"]["LINELANDER_SIM_MQTT_PASSWORD"] == ""

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.companion.conftest import free_port
+from tests.deploy.compose_env import mosquitto_options
 
 ROOT = Path(__file__).resolve().parents[2]
 UNITS = ROOT / "deploy" / "systemd"
@@ -80,15 +81,11 @@ def test_unit_documentation_is_installed(name: str) -> None:
                 f"{name}: {path} is not installed by deploy/README.md")
 
 
-def _options(text: str) -> set[str]:
-    return {line.split()[0] for line in text.splitlines()
-            if line.strip() and not line.lstrip().startswith("#")}
-
-
 def test_snippet_repeats_nothing_debian_sets() -> None:
     """conf.d/linelander.conf sets none of the options Debian's mosquitto.conf sets (Mosquitto
     refuses a duplicate persistence_location, and a second pid file or log is wrong)."""
-    clash = _options(SNIPPET.read_text()) & _options(DEBIAN_MOSQUITTO_CONF)
+    clash = (mosquitto_options(SNIPPET.read_text()).keys()
+             & mosquitto_options(DEBIAN_MOSQUITTO_CONF).keys())
     assert not clash, clash
 
 
