@@ -510,10 +510,12 @@ _poses_serial, _poses_parallel = batch_drivers(_poses_driver)
 
 
 def _contact_driver(lo, hi, C, G, pos, quat, vel, rate, part, cond, wrench):
+    cpsi, spsi, reach2, z_lo, z_hi = contact_constants_t(C, G)   # once, not per row
     for i in range(lo, hi):
-        part[i], cond[i], fx, fy, fz, mx, my, mz = contact_t(
-            C, G, pos[i, 0], pos[i, 1], pos[i, 2], quat[i, 0], quat[i, 1], quat[i, 2],
-            quat[i, 3], vel[i, 0], vel[i, 1], vel[i, 2], rate[i, 0], rate[i, 1], rate[i, 2])
+        part[i], cond[i], fx, fy, fz, mx, my, mz = contact_core_t(
+            C, G, cpsi, spsi, reach2, z_lo, z_hi, pos[i, 0], pos[i, 1], pos[i, 2],
+            quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3], vel[i, 0], vel[i, 1], vel[i, 2],
+            rate[i, 0], rate[i, 1], rate[i, 2])
         wrench[i, 0] = fx
         wrench[i, 1] = fy
         wrench[i, 2] = fz
