@@ -33,7 +33,6 @@ import numpy as np
 from envelope.engine import ChunkResult, ChunkTask, Outcome, run_chunk
 from envelope.errors import CheckpointError, ExecutionError
 from envelope.results import (
-    FORMAT_VERSION,
     TRIAL_FIELDS,
     TRIAL_VECTORS,
     build_dataset,
@@ -302,14 +301,12 @@ def _undecided(study: Study, succ: np.ndarray, ran: np.ndarray) -> np.ndarray:
 
 class _Checkpoint:
     """Finished trajectories of an interrupted run (npz, written atomically), valid only for
-    the same study, the same code (``code_sha256``) and the same result format."""
+    the same study and the same code (``code_sha256``, which covers the result format:
+    FORMAT_VERSION and the trial fields are envelope/ code)."""
 
     def __init__(self, path: Path | None, study: Study, every_s: float, code: str) -> None:
         self.path, self.study, self.every_s, self.code = path, study, every_s, code
         self._last = time.monotonic()
-        self._fields = ",".join(f"{k}:{v}" for k, v in sorted(
-            {**{k: np.dtype(d).str for k, d in TRIAL_FIELDS.items()},
-             **{k: f"f4x{w}" for k, w in TRIAL_VECTORS.items()}}.items()))
 
     def exists(self) -> bool:
         return self.path is not None and self.path.is_file()
@@ -325,9 +322,7 @@ class _Checkpoint:
                 if str(z["config_sha256"]) != self.study.config_hash():
                     raise CheckpointError(f"{self.path}: checkpoint of another study; delete "
                                           "it to start this one over")
-                if (str(z["code_sha256"]) != self.code
-                        or int(z["format_version"]) != FORMAT_VERSION
-                        or str(z["fields"]) != self._fields):
+                if str(z["code_sha256"]) != self.code:
                     raise CheckpointError(
                         f"{self.path}: checkpoint written by other code (code_sha256 "
                         f"{str(z['code_sha256'])[:12]}, now {self.code[:12]}): its "
@@ -357,7 +352,7 @@ class _Checkpoint:
         # mypy matches the **dict against savez's allow_pickle: bool too (the keys never
         # collide: all start "trial_")
         np.savez(tmp, config_sha256=self.study.config_hash(), code_sha256=self.code,
-                 format_version=FORMAT_VERSION, fields=self._fields, done=done, steps=steps,
+                 done=done, steps=steps,
                  trace_cells=cells, trace_y_m=ys, trace_t_s=trace_t,
                  **{f"trial_{k}": v for k, v in per_trial.items()})  # type: ignore[arg-type]
         with tmp.open("rb+") as f:
