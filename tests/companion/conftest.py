@@ -5,12 +5,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import os
+import pwd
+import re
 import shutil
 import socket
 import subprocess
 import time
 import uuid
-from collections.abc import AsyncIterator, Callable, Iterator
+from collections.abc import AsyncIterator, Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +23,7 @@ from companion.config import Settings, load_settings
 from companion.service import CompanionService
 
 BROKER_PORT = 1883
+DEPLOY_MOSQUITTO = Path(__file__).resolve().parents[2] / "deploy" / "mosquitto"
 
 
 def broker_up(port: int = BROKER_PORT) -> bool:
@@ -81,6 +85,87 @@ class PrivateBroker:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(timeout=5)
+
+
+def mosquitto_exe() -> str | None:
+    """The mosquitto binary (often in /usr/sbin, off a non-root PATH), if installed."""
+    exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    return exe if Path(exe).exists() else None
+
+
+class AuthBroker:
+    """A private Mosquitto with the deploy configuration: ``main`` (a main config such as
+    deploy/mosquitto/mosquitto.conf or Debian's, default a bare ``include_dir``) including
+    deploy/mosquitto/conf.d/linelander.conf (listener, authentication, ACL), with ``users``
+    in a fresh password file and the deploy ACL, on an ephemeral 127.0.0.1 port.
+
+    ``paths`` maps each absolute path of ``main`` to a path under ``root`` (created); the
+    snippet goes into the rendered ``include_dir``, the password file and ACL into
+    ``root/linelander/``. A context manager: started (waited for with broker_up) and killed.
+    """
+
+    def __init__(self, root: Path, users: Mapping[str, str], main: str | None = None,
+                 paths: Mapping[str, str] | None = None, args: Sequence[str] = ()) -> None:
+        exe, passwd_exe = mosquitto_exe(), shutil.which("mosquitto_passwd")
+        if exe is None or passwd_exe is None:
+            pytest.skip("mosquitto / mosquitto_passwd not installed")
+        if main is None:
+            main = "include_dir /etc/mosquitto/conf.d\n"
+            paths = {"/etc/mosquitto/conf.d": "conf.d"}
+        self.exe, self.args, self.root = exe, list(args), root
+        self.users = dict(users)
+        self.port = free_port()
+        self.proc: subprocess.Popen[bytes] | None = None
+        etc = root / "linelander"
+        etc.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(DEPLOY_MOSQUITTO / "acl", etc / "acl")
+        for i, (user, secret) in enumerate(self.users.items()):
+            subprocess.run([passwd_exe, *(["-c"] if i == 0 else []), "-b", str(etc / "passwd"),
+                            user, secret], check=True, capture_output=True, timeout=10)
+        for old, new in (paths or {}).items():
+            local = root / new
+            local.mkdir(parents=True, exist_ok=True)
+            main = main.replace(old, f"{local}/" if old.endswith("/") else str(local))
+        self.main_text = main
+        found = re.search(r"^\s*include_dir\s+(\S+)", main, re.MULTILINE)
+        assert found, "the main config includes no conf.d"
+        conf_d = Path(found.group(1))
+        conf_d.mkdir(parents=True, exist_ok=True)
+        snippet = (DEPLOY_MOSQUITTO / "conf.d" / "linelander.conf").read_text()
+        (conf_d / "linelander.conf").write_text(
+            snippet.replace("listener 1883", f"listener {self.port} 127.0.0.1")
+            .replace("/etc/mosquitto/linelander/", f"{etc}/"))
+        # Run as root, mosquitto drops to user "mosquitto", which cannot enter pytest's 0700
+        # tmp: stay the user we are (ignored when not root).
+        self.conf = root / "mosquitto.conf"
+        self.conf.write_text(f"user {pwd.getpwuid(os.geteuid()).pw_name}\n{main}")
+        self.stderr = root / "mosquitto.stderr"
+
+    def logs(self) -> str:
+        return self.stderr.read_text(errors="replace") if self.stderr.exists() else ""
+
+    def start(self) -> None:
+        with self.stderr.open("wb") as err:
+            self.proc = subprocess.Popen([self.exe, "-c", str(self.conf), *self.args],
+                                         stdout=subprocess.DEVNULL, stderr=err)
+        deadline = time.monotonic() + 5.0
+        while not broker_up(self.port):
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                self.kill()
+                pytest.fail(f"could not start the private mosquitto: {self.logs()}")
+            time.sleep(0.05)
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+
+    def __enter__(self) -> AuthBroker:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.kill()
 
 
 @pytest.fixture

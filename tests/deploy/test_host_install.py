@@ -3,17 +3,14 @@ units and Mosquitto's conf.d snippet under Debian's own mosquitto.conf."""
 
 from __future__ import annotations
 
-import getpass
 import re
 import shutil
-import socket
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 
-from tests.companion.conftest import free_port
+from tests.companion.conftest import AuthBroker
 from tests.deploy.compose_env import mosquitto_options
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -95,47 +92,13 @@ def test_mosquitto_starts_with_the_snippet_under_debians_config(tmp_path: Path) 
     broker starts, refuses anonymous clients and lets the health user read its uptime."""
     if shutil.which("mosquitto") is None or shutil.which("mosquitto_sub") is None:
         pytest.skip("mosquitto / mosquitto_sub not installed")
-    port = free_port()
-    etc = tmp_path / "etc"
-    (etc / "conf.d").mkdir(parents=True)
-    (etc / "linelander").mkdir()
-    (tmp_path / "lib").mkdir()
-    shutil.copy2(ROOT / "deploy" / "mosquitto" / "acl", etc / "linelander" / "acl")
-    subprocess.run(["mosquitto_passwd", "-c", "-b", str(etc / "linelander" / "passwd"),
-                    "health", "h-secret"], check=True, capture_output=True, timeout=10)
-    snippet = (SNIPPET.read_text().replace("listener 1883", f"listener {port} 127.0.0.1")
-               .replace("/etc/mosquitto/linelander/", f"{etc}/linelander/"))
-    (etc / "conf.d" / "linelander.conf").write_text(snippet)
-    main = (DEBIAN_MOSQUITTO_CONF.replace("/run/mosquitto/", f"{tmp_path}/")
-            .replace("/var/lib/mosquitto/", f"{tmp_path}/lib/")
-            .replace("/var/log/mosquitto/", f"{tmp_path}/")
-            .replace("/etc/mosquitto/conf.d", f"{etc}/conf.d"))
-    # Run as root, mosquitto drops to user "mosquitto", which cannot read tmp_path.
-    (etc / "mosquitto.conf").write_text(f"user {getpass.getuser()}\n{main}")
-    log = tmp_path / "stderr.log"
-
-    def logs() -> str:
-        return "".join(f.read_text() for f in (log, tmp_path / "mosquitto.log") if f.exists())
-    with log.open("wb") as err:
-        proc = subprocess.Popen(["mosquitto", "-c", str(etc / "mosquitto.conf"), "-v"],
-                                stdout=subprocess.DEVNULL, stderr=err)
-    try:
-        deadline = time.monotonic() + 5.0
-        while True:
-            assert proc.poll() is None, logs()
-            try:
-                socket.create_connection(("127.0.0.1", port), 0.2).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline, "the broker never listened"
-                time.sleep(0.1)
-
+    paths = {"/run/mosquitto/": "", "/var/lib/mosquitto/": "lib/", "/var/log/mosquitto/": "",
+             "/etc/mosquitto/conf.d": "etc/conf.d"}
+    with AuthBroker(tmp_path, {"health": "h-secret"}, main=DEBIAN_MOSQUITTO_CONF,
+                    paths=paths, args=["-v"]) as b:
         def sub(*auth: str) -> int:
-            return subprocess.run(["mosquitto_sub", "-h", "127.0.0.1", "-p", str(port), *auth,
-                                   "-t", "$SYS/broker/uptime", "-C", "1", "-W", "3"],
+            return subprocess.run(["mosquitto_sub", "-h", "127.0.0.1", "-p", str(b.port),
+                                   *auth, "-t", "$SYS/broker/uptime", "-C", "1", "-W", "3"],
                                   capture_output=True, timeout=10, check=False).returncode
         assert sub("-u", "health", "-P", "h-secret") == 0
         assert sub() != 0
-    finally:
-        proc.kill()
-        proc.wait(timeout=5)

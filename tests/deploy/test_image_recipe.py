@@ -9,7 +9,6 @@ different minor version is reported (one skipped test), not failed."""
 
 from __future__ import annotations
 
-import getpass
 import json
 import os
 import re
@@ -26,7 +25,7 @@ from typing import Any
 
 import pytest
 
-from tests.companion.conftest import free_port, vehicle_name
+from tests.companion.conftest import AuthBroker, free_port, vehicle_name
 from tests.companion.conftest import json_lines as _json_lines
 from tests.deploy.compose_env import env_example, load_compose
 
@@ -253,57 +252,27 @@ def test_check_config_with_the_image_defaults(image_venv: Path, tmp_path: Path) 
     assert doc["settings"]["logging"]["format"] == "json"
 
 
-class BenchBroker:
+class BenchBroker(AuthBroker):
     """Mosquitto as the compose services mount it: deploy/mosquitto/mosquitto.conf including
     conf.d/linelander.conf, the users of deploy/README.md; port and paths made local."""
 
     def __init__(self, tmp: Path) -> None:
-        self.auth_port = free_port()
         cfg = tmp / "mosquitto"
-        (cfg / "conf.d").mkdir(parents=True)
-        (cfg / "data").mkdir()
-        shutil.copy2(ROOT / "deploy" / "mosquitto" / "acl", cfg / "acl")
-        passwd = cfg / "passwd"
-        self.users = {"companion": "s3cret-c", "lidar": "s3cret-l", "panel": "s3cret-p",
-                      "health": "s3cret-h"}
-        for i, (u, p) in enumerate(self.users.items()):
-            subprocess.run(["mosquitto_passwd", *(["-c"] if i == 0 else []), "-b", str(passwd),
-                            u, p], check=True, capture_output=True, timeout=10)
-        src = ROOT / "deploy" / "mosquitto"
-        snippet = (src / "conf.d" / "linelander.conf").read_text()
-        (cfg / "conf.d" / "linelander.conf").write_text(
-            snippet.replace("listener 1883", f"listener {self.auth_port} 127.0.0.1")
-            .replace("/etc/mosquitto/linelander/", f"{cfg}/"))
-        text = ((src / "mosquitto.conf").read_text()
-                .replace("/mosquitto/config/conf.d", f"{cfg}/conf.d")
-                .replace("/mosquitto/data/", f"{cfg}/data/"))
-        settings = [ln for ln in text.splitlines() if not ln.lstrip().startswith("#")]
+        super().__init__(cfg, {"companion": "s3cret-c", "lidar": "s3cret-l",
+                               "panel": "s3cret-p", "health": "s3cret-h"},
+                         main=(ROOT / "deploy" / "mosquitto" / "mosquitto.conf").read_text(),
+                         paths={"/mosquitto/config/conf.d": "conf.d",
+                                "/mosquitto/data/": "data/"})
+        self.auth_port = self.port
+        settings = [ln for ln in self.main_text.splitlines()
+                    if not ln.lstrip().startswith("#")]
         assert not [ln for ln in settings if "/mosquitto/" in ln.replace(str(cfg), "")]
-        # Run as root, mosquitto drops to user "mosquitto", which cannot read tmp_path.
-        (cfg / "mosquitto.conf").write_text(f"user {getpass.getuser()}\n{text}")
-        self.proc = subprocess.Popen(["mosquitto", "-c", str(cfg / "mosquitto.conf")],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-    def up(self) -> bool:
-        import socket
-        try:
-            socket.create_connection(("127.0.0.1", self.auth_port), 0.2).close()
-        except OSError:
-            return False
-        return True
 
 
 @pytest.fixture
 def bench_broker(tmp_path: Path) -> Iterator[BenchBroker]:
-    if shutil.which("mosquitto") is None or shutil.which("mosquitto_passwd") is None:
-        pytest.skip("mosquitto / mosquitto_passwd not installed")
-    b = BenchBroker(tmp_path)
-    try:
-        _wait(b.up, 5.0, "the bench broker")
+    with BenchBroker(tmp_path) as b:
         yield b
-    finally:
-        b.proc.kill()
-        b.proc.wait(timeout=5)
 
 
 def _mqtt_retained(port: int, user: str, password: str, topic: str) -> str | None:

@@ -6,11 +6,9 @@ import asyncio
 import itertools
 import json
 import math
-import os
-import shutil
-import subprocess
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import aiomqtt
@@ -18,7 +16,7 @@ import pytest
 
 from sim_bridge.physics.cable import CableParams
 from sim_bridge.physics.lidar import LidarParams
-from tests.companion.conftest import broker_up, free_port
+from tests.companion.conftest import AuthBroker
 from tests.sim_bridge.conftest import running_sim
 
 pytestmark = [pytest.mark.network, pytest.mark.asyncio]
@@ -92,39 +90,13 @@ async def test_no_broker_does_not_stop_the_sim() -> None:
 
 
 @pytest.fixture
-def auth_broker(tmp_path):  # type: ignore[no-untyped-def]
+def auth_broker(tmp_path: Path) -> Iterator[int]:
     """A private Mosquitto with the deploy configuration's authentication and ACL
-    (deploy/mosquitto/acl, users from a fresh password file) on an ephemeral port."""
-    exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
-    passwd_exe = shutil.which("mosquitto_passwd")
-    if not Path(exe).exists() or passwd_exe is None:
-        pytest.skip("mosquitto / mosquitto_passwd not installed")
-    passwd = tmp_path / "passwd"
-    for i, (user, secret) in enumerate((("lidar", "lidar-secret"),
-                                        ("companion", "companion-secret"))):
-        subprocess.run([passwd_exe, *(["-c"] if i == 0 else []), "-b", str(passwd), user,
-                        secret], check=True, capture_output=True)
-    acl = tmp_path / "acl"
-    shutil.copy(ROOT / "deploy" / "mosquitto" / "acl", acl)
-    port = free_port()
-    conf = tmp_path / "mosquitto.conf"
-    # as root, mosquitto would drop to its own user, which cannot enter pytest's 0700 tmp
-    stay = "user root\n" if os.geteuid() == 0 else ""
-    conf.write_text(f"{stay}per_listener_settings true\nlistener {port} 127.0.0.1\n"
-                    f"allow_anonymous false\npassword_file {passwd}\nacl_file {acl}\n")
-    log = tmp_path / "mosquitto.log"
-    with log.open("wb") as err:
-        proc = subprocess.Popen([exe, "-c", str(conf)], stdout=subprocess.DEVNULL, stderr=err)
-    try:
-        deadline = time.monotonic() + 5.0
-        while not broker_up(port):
-            if time.monotonic() > deadline or proc.poll() is not None:
-                pytest.fail(f"could not start the private mosquitto: {log.read_text()}")
-            time.sleep(0.05)
-        yield port
-    finally:
-        proc.kill()
-        proc.wait(timeout=5)
+    (conf.d/linelander.conf, deploy/mosquitto/acl, users from a fresh password file) on an
+    ephemeral port."""
+    with AuthBroker(tmp_path, {"lidar": "lidar-secret",
+                               "companion": "companion-secret"}) as b:
+        yield b.port
 
 
 async def test_lidar_publishes_with_the_deploy_credentials(auth_broker: int) -> None:
